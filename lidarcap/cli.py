@@ -1,0 +1,51 @@
+"""`lidarcap`: one command, with a verb per job.
+
+Each stage package contributes its verbs through a `register(subparsers)`
+function in its own `cli` module; handlers import their heavy dependencies
+lazily so that `lidarcap --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from lidarcap import __version__
+from lidarcap.errors import InputError
+
+# Modules that add verbs, in the order they appear in `--help`.
+VERB_MODULES = (
+    "motions.cli",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lidarcap",
+        description="Long-range LiDAR human motion capture: bodies, motions, "
+                    "LiDAR simulation and LiDARCap training.")
+    parser.add_argument("--version", action="version", version=f"lidarcap-synth {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+    for name in VERB_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args.func(args)
+    except InputError as exc:
+        print(f"lidarcap: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lidarcap: interrupted", file=sys.stderr)
+        return 130
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
