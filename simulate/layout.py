@@ -1,0 +1,179 @@
+"""The dataset layout: the contract between the simulator (and real-data converters)
+and training.
+
+One HDF5 file per split in the official LiDARCap layout (lidarcap.md §2): flat,
+per-frame float64 datasets that the official `TemporalDataset` reads, with each
+sequence padded to a multiple of T = 16 frames by repeating its last frame, as the
+official dump does. Our extras live in further datasets the official reader ignores.
+This module must stay importable without the ray caster.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import h5py
+import numpy as np
+
+from lidarcap.atomic import atomic_path
+from lidarcap.errors import InputError
+
+NUM_POINTS = 512
+SEQ_LEN = 16
+
+# key → per-frame shape; all stored as float64 like the official dump.
+OFFICIAL_KEYS: dict[str, tuple[int, ...]] = {
+    "pose": (72,),
+    "shape": (10,),
+    "trans": (3,),
+    "point_clouds": (NUM_POINTS, 3),
+    "points_num": (),
+    "full_joints": (24, 3),
+}
+# Per-frame extras with fixed shapes; optional.
+EXTRA_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
+    "seq_id": ((), "int64"),
+    "frame_id": ((), "int64"),
+    "is_pad": ((), "bool"),
+    "distance": ((), "float64"),
+    "sensor_height": ((), "float64"),
+    "has_labels": ((), "bool"),
+    "keypoints": ((24, 3), "float64"),
+    "keypoints_mask": ((24,), "bool"),
+    "imu_acc": ((17, 3), "float64"),
+    "imu_gyro": ((17, 3), "float64"),
+}
+# Variable-length per-frame arrays, stored flat with row offsets: `<key>` (M, ...) and
+# `<key>_offsets` (N + 1,). Frame i owns rows offsets[i]:offsets[i+1].
+RAGGED_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
+    "raw_points": ((3,), "float64"),
+    "raw_ring": ((), "int32"),
+    "raw_time": ((), "float64"),
+    "raw_intensity": ((), "float32"),
+}
+
+
+def fix_points_num(points: np.ndarray, rng: np.random.Generator, n: int = NUM_POINTS) -> np.ndarray:
+    """The official 512-point rule (lidarcap.md §2.1).
+
+    NaN rows are dropped; fewer than n points are repeated element-wise ⌊n/k⌋
+    times and topped up with the first rows of that repeated array; more are
+    sampled uniformly with replacement.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    points = points[~np.isnan(points).any(axis=1)]
+    k = len(points)
+    if k == 0:
+        raise InputError("fix_points_num: a frame has no points; expected at least one")
+    if k < n:
+        rep = np.repeat(points, n // k, axis=0)
+        return np.concatenate([rep, rep[: n - len(rep)]], axis=0)
+    return points[rng.choice(k, n, replace=True)]
+
+
+def pad_to_windows(n_frames: int, seq_len: int = SEQ_LEN) -> np.ndarray:
+    """Frame indices of one sequence padded to a multiple of seq_len by repeating its last frame."""
+    if n_frames <= 0:
+        raise InputError("pad_to_windows: a sequence has no frames")
+    total = -(-n_frames // seq_len) * seq_len
+    return np.minimum(np.arange(total), n_frames - 1)
+
+
+def _check(name: str, arr: np.ndarray, shape: tuple[int, ...], n: int | None, where: str) -> None:
+    if arr.shape[1:] != shape or (n is not None and arr.shape[0] != n):
+        want = ("N",) + shape if n is None else (n,) + shape
+        raise InputError(f"{where}: dataset '{name}': expected shape {want}, got {arr.shape}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr.reshape(len(arr), -1)))[0, 0])
+        raise InputError(f"{where}: dataset '{name}': NaN or inf at frame {bad}")
+
+
+def write_split(path: str | Path, frames: Mapping[str, np.ndarray],
+                ragged: Mapping[str, Iterable[np.ndarray]] | None = None,
+                attrs: Mapping[str, object] | None = None) -> Path:
+    """Write one split file atomically.
+
+    `frames` must hold every official key with N rows; extras from EXTRA_KEYS are
+    optional. `ragged` maps RAGGED_KEYS names to N per-frame arrays.
+    """
+    path = Path(path)
+    missing = [k for k in OFFICIAL_KEYS if k not in frames]
+    if missing:
+        raise InputError(f"{path}: missing dataset(s) {missing}")
+    n = len(frames["pose"])
+    unknown = set(frames) - set(OFFICIAL_KEYS) - set(EXTRA_KEYS)
+    if unknown:
+        raise InputError(f"{path}: unknown dataset(s) {sorted(unknown)}; expected "
+                         f"{sorted(OFFICIAL_KEYS) + sorted(EXTRA_KEYS)}")
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as h5:
+            for key, shape in OFFICIAL_KEYS.items():
+                arr = np.asarray(frames[key], dtype=np.float64)
+                _check(key, arr, shape, n, str(path))
+                h5.create_dataset(key, data=arr)
+            for key, arr in frames.items():
+                if key in EXTRA_KEYS:
+                    shape, dtype = EXTRA_KEYS[key]
+                    arr = np.asarray(arr).astype(dtype)
+                    _check(key, arr, shape, n, str(path))
+                    h5.create_dataset(key, data=arr)
+            for key, rows in (ragged or {}).items():
+                if key not in RAGGED_KEYS:
+                    raise InputError(f"{path}: unknown ragged dataset '{key}'; expected {sorted(RAGGED_KEYS)}")
+                shape, dtype = RAGGED_KEYS[key]
+                rows = [np.asarray(r, dtype=dtype).reshape((-1,) + shape) for r in rows]
+                if len(rows) != n:
+                    raise InputError(f"{path}: ragged dataset '{key}': {len(rows)} frames, expected {n}")
+                offsets = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+                flat = np.concatenate(rows, axis=0) if rows else np.zeros((0,) + shape, dtype)
+                h5.create_dataset(key, data=flat)
+                h5.create_dataset(f"{key}_offsets", data=offsets)
+            for k, v in (attrs or {}).items():
+                h5.attrs[k] = v
+    return path
+
+
+def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """Read and validate datasets of one split (all official keys by default).
+
+    Ragged keys come back as a list of per-frame arrays. Raises InputError for a
+    missing, corrupt or short file, a missing key, a wrong shape or NaN/inf.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: dataset file not found")
+    keys = list(OFFICIAL_KEYS) if keys is None else list(keys)
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as exc:
+        raise InputError(f"{path}: not a readable HDF5 file ({exc})") from None
+    out: dict[str, np.ndarray] = {}
+    with h5:
+        if "pose" not in h5:
+            raise InputError(f"{path}: dataset 'pose' is missing; not a LiDARCap split file")
+        n = h5["pose"].shape[0]
+        for key in keys:
+            if key not in h5:
+                raise InputError(f"{path}: dataset '{key}' is missing")
+            try:
+                if key in RAGGED_KEYS:
+                    flat = h5[key][()]
+                    off = h5[f"{key}_offsets"][()]
+                    if len(off) != n + 1 or off[-1] != len(flat):
+                        raise InputError(f"{path}: dataset '{key}_offsets' does not match {n} frames")
+                    out[key] = [flat[off[i]:off[i + 1]] for i in range(n)]
+                    continue
+                arr = h5[key][()]
+            except (OSError, KeyError) as exc:
+                raise InputError(f"{path}: dataset '{key}' is unreadable ({exc}); truncated file?") from None
+            shape = OFFICIAL_KEYS.get(key, EXTRA_KEYS.get(key, (None,))[0])
+            if shape is not None:
+                _check(key, arr, shape, n, str(path))
+            out[key] = arr
+    return out
+
+
+def split_attrs(path: str | Path) -> dict[str, object]:
+    with h5py.File(path, "r") as h5:
+        return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
