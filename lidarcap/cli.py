@@ -16,7 +16,7 @@ from lidarcap.errors import InputError
 
 # Modules that add verbs, in the order they appear in `--help`.
 VERB_MODULES = (
-    "motions.cli",
+    "motions.body_cli",
 )
 
 

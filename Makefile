@@ -1,0 +1,25 @@
+# Both targets set everything up on a fresh machine: a Python 3.11 venv in .venv with the
+# project installed (torch pinned to the CPU build in pyproject.toml), then run.
+PYTHON ?= python3.11
+VENV := .venv
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test bench clean
+
+$(STAMP): pyproject.toml
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e ".[test]"
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/lidarcap run --config configs/pipeline/demo.yaml
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest -q
+
+bench: $(STAMP)
+	$(VENV)/bin/python benchmarks/body_bench.py
+
+clean:
+	rm -rf $(VENV) out runs .pytest_cache
