@@ -19,9 +19,11 @@ import numpy as np
 
 from lidarcap.errors import InputError
 from train.datasets.boxes import CropOptions, crop, horizontal_range
-from train.datasets.records import CropSequence, Summary, contiguous_runs
+from train.datasets.records import CropSequence, Reader, Summary, contiguous_runs
 
 FRAME_RATE_HZ = 10.0
+# The HDL-64E sits 1.73 m above the road on the KITTI car (level mount).
+SENSOR_HEIGHT_M = 1.73
 
 # Accepted spellings: object files (with colon) and original tracking files (no colon).
 _CALIB_KEYS = {
@@ -216,7 +218,7 @@ class _Crop:
     center: np.ndarray
 
 
-class _KittiBase:
+class _KittiBase(Reader):
     tracking = False
 
     def __init__(self, root: str | Path, split: str = "training", crop: CropOptions | None = None,
@@ -224,6 +226,7 @@ class _KittiBase:
         self.root = Path(root)
         self.split = split
         self.crop = crop or CropOptions()
+        self.points_frame = self.crop.frame
         self.filters = filters or KittiFilters()
         self.summary = Summary()
 
@@ -263,18 +266,31 @@ class _KittiBase:
         centers = np.stack([c.center for c in crops])
         return CropSequence(source=self.name, source_id=source_id, frame_ids=frame_ids,
                             points=[c.points for c in crops], timestamps=times,
-                            distance=horizontal_range(centers), center=centers)
+                            distance=horizontal_range(centers), center=centers,
+                            sensor_height=SENSOR_HEIGHT_M)
 
 
 class KittiObject(_KittiBase):
     """Object-detection data: `velodyne/`, `label_2/`, `calib/` under ROOT or ROOT/SPLIT."""
 
     name = "kitti"
+    UNIT_FRAMES = 256   # label files per resumable unit
 
-    def sequences(self) -> Iterator[CropSequence]:
+    def _frames(self) -> list[str]:
         base = _data_dir(self.root, self.split, "label_2")
-        for label_path in sorted((base / "label_2").glob("*.txt")):
-            frame = label_path.stem
+        return sorted(p.stem for p in (base / "label_2").glob("*.txt"))
+
+    def units(self) -> list[str]:
+        stems = self._frames()
+        chunks = [stems[i:i + self.UNIT_FRAMES] for i in range(0, len(stems), self.UNIT_FRAMES)]
+        return [f"{c[0]}-{c[-1]}" for c in chunks]
+
+    def unit_sequences(self, unit: str) -> Iterator[CropSequence]:
+        """Crops of the label files whose names lie in the unit's range `first-last`."""
+        base = _data_dir(self.root, self.split, "label_2")
+        first, last = unit.split("-")
+        for frame in (f for f in self._frames() if first <= f <= last):
+            label_path = base / "label_2" / f"{frame}.txt"
             labels = read_object_labels(label_path)
             if not any(lab.type in self.filters.classes for lab in labels):
                 continue
@@ -298,36 +314,38 @@ class KittiTracking(_KittiBase):
         super().__init__(root, split, crop, filters)
         self.only = {f"{int(s):04d}" for s in sequences}
 
-    def sequences(self) -> Iterator[CropSequence]:
+    def units(self) -> list[str]:
         base = _data_dir(self.root, self.split, "label_02")
-        for label_path in sorted((base / "label_02").glob("*.txt")):
-            seq_id = label_path.stem
-            if self.only and seq_id not in self.only:
-                continue
-            labels = read_tracking_labels(label_path)
-            if not any(lab.type in self.filters.classes for lab in labels):
-                continue
-            calib = read_calib(base / "calib" / f"{seq_id}.txt")
-            by_frame: dict[int, list[KittiLabel]] = defaultdict(list)
-            for lab in labels:
-                by_frame[lab.frame].append(lab)
-            tracks: dict[int, list[_Crop]] = defaultdict(list)
-            for frame in sorted(by_frame):
-                scan = base / "velodyne" / seq_id / f"{frame:06d}.bin"
-                for lab, c in self._crop_frame(by_frame[frame], calib, scan, str(label_path)):
-                    tracks[lab.track_id].append(c)
-            for track_id in sorted(tracks):
-                crops = tracks[track_id]
-                for run in contiguous_runs([c.frame for c in crops]):
-                    part = crops[run]
-                    item = f"{seq_id}/track{track_id}/{part[0].frame:06d}"
-                    if len(part) < self.crop.min_length:
-                        self.summary.skip(f"track run shorter than {self.crop.min_length} frames",
-                                          item, len(part))
-                        continue
-                    frames = np.array([c.frame for c in part])
-                    seq = self._sequence(f"{self.name}/{item}",
-                                         [f"{seq_id}/{f:06d}/{track_id}" for f in frames],
-                                         part, frames / FRAME_RATE_HZ)
-                    self.summary.keep(seq)
-                    yield seq
+        return [p.stem for p in sorted((base / "label_02").glob("*.txt"))
+                if not self.only or p.stem in self.only]
+
+    def unit_sequences(self, unit: str) -> Iterator[CropSequence]:
+        base = _data_dir(self.root, self.split, "label_02")
+        label_path = base / "label_02" / f"{unit}.txt"
+        labels = read_tracking_labels(label_path)
+        if not any(lab.type in self.filters.classes for lab in labels):
+            return
+        calib = read_calib(base / "calib" / f"{unit}.txt")
+        by_frame: dict[int, list[KittiLabel]] = defaultdict(list)
+        for lab in labels:
+            by_frame[lab.frame].append(lab)
+        tracks: dict[int, list[_Crop]] = defaultdict(list)
+        for frame in sorted(by_frame):
+            scan = base / "velodyne" / unit / f"{frame:06d}.bin"
+            for lab, c in self._crop_frame(by_frame[frame], calib, scan, str(label_path)):
+                tracks[lab.track_id].append(c)
+        for track_id in sorted(tracks):
+            crops = tracks[track_id]
+            for run in contiguous_runs([c.frame for c in crops]):
+                part = crops[run]
+                item = f"{unit}/track{track_id}/{part[0].frame:06d}"
+                if len(part) < self.crop.min_length:
+                    self.summary.skip(f"track run shorter than {self.crop.min_length} frames",
+                                      item, len(part))
+                    continue
+                frames = np.array([c.frame for c in part])
+                seq = self._sequence(f"{self.name}/{item}",
+                                     [f"{unit}/{f:06d}/{track_id}" for f in frames],
+                                     part, frames / FRAME_RATE_HZ)
+                self.summary.keep(seq)
+                yield seq

@@ -28,13 +28,13 @@ class CropSequence:
     timestamps: np.ndarray                     # (T,) seconds
     distance: np.ndarray                       # (T,) horizontal range sensor → person, m
     center: np.ndarray | None = None           # (T, 3) box centre in the sensor frame
+    sensor_height: float | None = None         # sensor above ground, m
     pose: np.ndarray | None = None             # (T, 72) SMPL axis-angle
     shape: np.ndarray | None = None            # (T, 10) betas
     trans: np.ndarray | None = None            # (T, 3) SMPL transl
     full_joints: np.ndarray | None = None      # (T, 24, 3)
     keypoints: np.ndarray | None = None        # (T, 24, 3) measured joints at SMPL slots
     keypoints_mask: np.ndarray | None = None   # (T, 24) bool: slot holds a measurement
-    keypoints_occluded: np.ndarray | None = None  # (T, 24) bool
     fixed_points: np.ndarray | None = None     # (T, 512, 3) when the source stores fixed clouds
 
     def __len__(self) -> int:
@@ -46,20 +46,28 @@ class CropSequence:
 
 
 class Summary:
-    """Counts of kept and skipped items, with reasons and a few example ids."""
+    """Counts of kept and skipped items (and of kept items with a caveat), with reasons
+    and a few example ids."""
 
     def __init__(self) -> None:
         self.skipped: Counter[str] = Counter()
+        self.warnings: Counter[str] = Counter()
         self.examples: dict[str, list[str]] = {}
         self.kept_frames = 0
         self.kept_sequences = 0
         self.notes: list[str] = []
 
-    def skip(self, reason: str, item: str, count: int = 1) -> None:
-        self.skipped[reason] += count
+    def _count(self, counter: Counter[str], reason: str, item: str, count: int) -> None:
+        counter[reason] += count
         examples = self.examples.setdefault(reason, [])
         if len(examples) < _EXAMPLES_PER_REASON:
             examples.append(item)
+
+    def skip(self, reason: str, item: str, count: int = 1) -> None:
+        self._count(self.skipped, reason, item, count)
+
+    def warn(self, reason: str, item: str, count: int = 1) -> None:
+        self._count(self.warnings, reason, item, count)
 
     def keep(self, seq: CropSequence) -> None:
         self.kept_sequences += 1
@@ -74,14 +82,29 @@ class Summary:
             "kept_frames": self.kept_frames,
             "kept_sequences": self.kept_sequences,
             "skipped": dict(sorted(self.skipped.items())),
-            "skipped_examples": {k: list(v) for k, v in sorted(self.examples.items())},
+            "warnings": dict(sorted(self.warnings.items())),
+            "examples": {k: list(v) for k, v in sorted(self.examples.items())},
             "notes": list(self.notes),
         }
+
+    def merge(self, d: dict[str, Any]) -> None:
+        """Add the counts of another summary's `to_dict()`."""
+        self.kept_frames += d["kept_frames"]
+        self.kept_sequences += d["kept_sequences"]
+        self.skipped.update(d["skipped"])
+        self.warnings.update(d["warnings"])
+        for reason, items in d["examples"].items():
+            ex = self.examples.setdefault(reason, [])
+            ex.extend(items[: max(0, _EXAMPLES_PER_REASON - len(ex))])
+        for n in d["notes"]:
+            self.note(n)
 
     def format(self) -> str:
         lines = [f"kept {self.kept_frames} frames in {self.kept_sequences} sequences"]
         for reason, n in sorted(self.skipped.items()):
             lines.append(f"  skipped {n}: {reason} (e.g. {', '.join(self.examples[reason])})")
+        for reason, n in sorted(self.warnings.items()):
+            lines.append(f"  warning {n}: {reason} (e.g. {', '.join(self.examples[reason])})")
         lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
 
@@ -99,3 +122,22 @@ def contiguous_runs(steps: Iterable[int], max_gap: int = 1) -> Iterator[slice]:
             if i > start:
                 yield slice(start, i)
             start = i
+
+
+class Reader:
+    """Base of the readers. Work comes in named units (a group of frames, a sequence,
+    a segment) so that a conversion can resume unit by unit."""
+
+    name: str
+    summary: Summary
+    points_frame = "sensor"   # "box" when crops are centred on their boxes
+
+    def units(self) -> list[str]:
+        raise NotImplementedError
+
+    def unit_sequences(self, unit: str) -> Iterator[CropSequence]:
+        raise NotImplementedError
+
+    def sequences(self) -> Iterator[CropSequence]:
+        for unit in self.units():
+            yield from self.unit_sequences(unit)
