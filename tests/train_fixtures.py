@@ -1,0 +1,88 @@
+"""Synthetic LiDARCap split files for the training tests, written with the layout writer.
+
+A stick-figure SMPL body (tests/smpl_fixtures.py) moves through random smooth
+poses; each frame's "scan" is the sensor-facing half of its posed vertices plus
+noise, fixed to 512 points with the official rule. Labels follow the official dump:
+`full_joints` = body joints at β = 0 without trans, `trans` = the body offset.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from motions.body import BodyModel, load_body_model
+from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from simulate.layout import SEQ_LEN, fix_points_num, pad_to_windows, write_split
+from tests.smpl_fixtures import stick_model
+
+# SMPL is Y up facing +Z; the LiDAR frame is z up: +90° about x maps SMPL +Y to +z.
+SMPL_TO_LIDAR = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def stick_body(directory: Path) -> tuple[BodyModel, Path]:
+    """The stick body written as an SMPL .npz under `directory`, and its path."""
+    path = Path(directory) / "stick_smpl.npz"
+    if not path.exists():
+        np.savez(path, **stick_model(seed=0, per_bone=6, pose_correctives=False))
+    return load_body_model(path), path
+
+
+def smooth_poses(rs: np.random.Generator, n: int, amplitude: float = 0.5) -> np.ndarray:
+    """(n, 72) axis-angle: sums of slow sinusoids per joint, root yawing about the LiDAR z axis."""
+    t = np.arange(n)[:, None]
+    freq = rs.uniform(0.01, 0.06, (2, 69))        # cycles per frame (0.1–0.6 Hz at 10 fps)
+    phase = rs.uniform(0, 2 * np.pi, (2, 69))
+    amp = rs.uniform(0.2, 1.0, (2, 69)) * amplitude
+    body = (amp[0] * np.sin(2 * np.pi * freq[0] * t + phase[0])
+            + amp[1] * np.sin(2 * np.pi * freq[1] * t + phase[1]))
+    yaw = rs.uniform(-np.pi, np.pi) + rs.uniform(-0.03, 0.03) * np.arange(n)
+    c, s = np.cos(yaw), np.sin(yaw)
+    rz = np.zeros((n, 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
+    root = matrix_to_axis_angle(rz @ SMPL_TO_LIDAR)
+    return np.concatenate([root, body], axis=1)
+
+
+def scan_frames(body: BodyModel, pose: np.ndarray, trans: np.ndarray, rs: np.random.Generator,
+                noise: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """Sensor-facing posed vertices (+ noise) fixed to 512 points, and their raw counts."""
+    out = body.forward(pose, trans=trans)
+    clouds, counts = [], []
+    for v, pelvis in zip(out.vertices, out.joints[:, 0]):
+        towards = -pelvis[:2] / np.linalg.norm(pelvis[:2])   # the sensor sits at the origin
+        facing = (v[:, :2] - pelvis[:2]) @ towards > -0.03
+        pts = v[facing] + rs.normal(0, noise, (int(facing.sum()), 3))
+        clouds.append(fix_points_num(pts, rs))
+        counts.append(min(512, len(pts)))
+    return np.stack(clouds), np.array(counts, dtype=float)
+
+
+def write_synthetic_split(path: Path, body: BodyModel, n_seq: int, seed: int,
+                          frames: tuple[int, int] = (40, 70), amplitude: float = 0.5,
+                          first_seq_id: int = 0) -> Path:
+    """A split of `n_seq` sequences, each padded to whole windows by repeating its last frame."""
+    rs = np.random.default_rng(seed)
+    parts: dict[str, list[np.ndarray]] = {}
+    for k in range(n_seq):
+        n = int(rs.integers(frames[0], frames[1] + 1))
+        pose = smooth_poses(rs, n, amplitude)
+        dist = rs.uniform(12.0, 28.0)
+        az = rs.uniform(-np.pi, np.pi)
+        walk = np.linspace(0.0, rs.uniform(-1.5, 1.5), n)
+        trans = np.stack([(dist + walk) * np.cos(az), (dist + walk) * np.sin(az), np.full(n, -4.0)], axis=1)
+        clouds, counts = scan_frames(body, pose, trans, rs)
+        joints = body.forward(pose).joints   # β = 0, no trans, as the official dump
+        idx = pad_to_windows(n, SEQ_LEN)
+        seq = dict(pose=pose, shape=np.zeros((n, 10)), trans=trans, point_clouds=clouds,
+                   points_num=counts, full_joints=joints, seq_id=np.full(n, first_seq_id + k),
+                   frame_id=np.arange(n), distance=np.linalg.norm(trans[:, :2], axis=1))
+        for key, arr in seq.items():
+            parts.setdefault(key, []).append(arr[idx])
+        parts.setdefault("is_pad", []).append(np.arange(len(idx)) >= n)
+    return write_split(path, {k: np.concatenate(v) for k, v in parts.items()})
+
+
+def rotz(angle: float) -> np.ndarray:
+    return axis_angle_to_matrix(np.array([0.0, 0.0, angle]))
