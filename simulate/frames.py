@@ -1,0 +1,81 @@
+"""SMPL parameters between frames: clip time → sensor rate, SMPL world → LiDAR frame.
+
+Motion clips are in SMPL's canonical world (Y up). LiDARHuman26M stores pose and
+trans in the LiDAR frame (x forward, y left, z up; lidarcap.md §1.1): the root
+orientation is rotated into that frame, and `trans` is smplx-style, so that
+world vertices = SMPL(pose, β) + trans. `full_joints` are SMPL(pose, β = 0)
+joints without any translation, as in the official dump (lidarcap.md §2.2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lidarcap.errors import InputError
+from motions.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle,
+                               quaternion_slerp, quaternion_to_axis_angle)
+
+# SMPL world (Y up, X to the subject's left at rest) → a Z-up frame: y → z, z → −y.
+YUP_TO_ZUP = np.array([[1.0, 0.0, 0.0],
+                       [0.0, 0.0, -1.0],
+                       [0.0, 1.0, 0.0]])
+
+
+def sample_clip(pose: np.ndarray, trans: np.ndarray, fps: float,
+                times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose (T, 72) and trans (T, 3) sampled at `times` (s from the clip's first frame).
+
+    Joint rotations are slerped and translations interpolated linearly between the
+    two neighbouring clip frames; times outside the clip are an error, not clamped,
+    so a caller never labels frames with poses the clip does not contain.
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    trans = np.asarray(trans, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64)
+    T = len(pose)
+    span = (T - 1) / fps
+    if T < 2 or times.min() < -1e-9 or times.max() > span + 1e-9:
+        raise InputError(f"clip of {T} frames at {fps} fps covers 0..{span:.3f} s; "
+                         f"asked for {times.min():.3f}..{times.max():.3f} s")
+    x = np.clip(times * fps, 0.0, T - 1)
+    i0 = np.minimum(np.floor(x).astype(np.int64), T - 2)
+    w = x - i0
+    q = axis_angle_to_quaternion(pose.reshape(T, 24, 3))
+    qs = quaternion_slerp(q[i0], q[i0 + 1], np.broadcast_to(w[:, None], (len(w), 24)))
+    out_pose = quaternion_to_axis_angle(qs).reshape(len(times), 72)
+    out_trans = trans[i0] * (1 - w)[:, None] + trans[i0 + 1] * w[:, None]
+    return out_pose, out_trans
+
+
+def transform_smpl(pose: np.ndarray, trans: np.ndarray, root_joint: np.ndarray,
+                   R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SMPL parameters of the body moved by the rigid map x ↦ R x + t.
+
+    SMPL rotates the whole body about the rest root joint J0(β), so with
+    R_root' = R · R_root the new translation is R (trans + J0) + t − J0.
+    `root_joint` is J0 of the subject's β (body.rest_joints(betas)[0]).
+    """
+    pose = np.array(pose, dtype=np.float64)
+    trans = np.asarray(trans, dtype=np.float64)
+    single = pose.ndim == 1
+    pose2 = pose.reshape(-1, 72)
+    root = axis_angle_to_matrix(pose2[:, :3])
+    pose2[:, :3] = matrix_to_axis_angle(R @ root)
+    j0 = np.asarray(root_joint, dtype=np.float64)
+    new_trans = (trans.reshape(-1, 3) + j0) @ R.T + t - j0
+    if single:
+        return pose2[0], new_trans[0]
+    return pose2, new_trans
+
+
+def official_full_joints(body, pose: np.ndarray) -> np.ndarray:
+    """`full_joints` as the official dump writes them: SMPL(pose, β = 0) joints, no trans."""
+    return body.forward(pose).joints
+
+
+def facing_yaw(root_pose: np.ndarray) -> float:
+    """Heading (rad, about Z) of a body's front (SMPL +Z) in the Z-up frame, root axis-angle given in SMPL world."""
+    front = YUP_TO_ZUP @ axis_angle_to_matrix(np.asarray(root_pose, dtype=np.float64)) @ np.array([0.0, 0.0, 1.0])
+    if np.hypot(front[0], front[1]) < 1e-6:  # lying face up or down: no horizontal front
+        return float(np.arctan2(-1.0, 0.0))
+    return float(np.arctan2(front[1], front[0]))
