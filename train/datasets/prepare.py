@@ -48,13 +48,18 @@ class PrepareResult:
 
 
 def body_joints(body: str) -> Callable[[np.ndarray], np.ndarray]:
-    """pose (T, 72) → full joints (T, 24, 3) with β = 0 and no translation, as the official dump."""
-    from motions.body import load_body_model
+    """pose (T, 72) → full joints (T, 24, 3) with β = 0 and no translation, as the official dump.
 
-    model = load_body_model(body)
+    The body model is loaded on the first call, so sources that carry their own
+    joints (the official HDF5) never need one.
+    """
+    models = []
 
     def joints(pose: np.ndarray) -> np.ndarray:
-        return np.concatenate([model.forward(pose[i:i + _JOINT_BATCH]).joints
+        if not models:
+            from motions.body import load_body_model
+            models.append(load_body_model(body))
+        return np.concatenate([models[0].forward(pose[i:i + _JOINT_BATCH]).joints
                                for i in range(0, len(pose), _JOINT_BATCH)])
     return joints
 
@@ -159,7 +164,7 @@ def prepare(dataset: str, root: str | Path, out_dir: str | Path, split: str,
             _save_part(path, part, meta, reader.summary)
         part, meta = _load_part(path)
         summary.merge(meta["summary"])
-        if len(part["pose"]):
+        if meta["sequences"]:
             parts.append((part, meta["sequences"]))
     if not parts:
         raise InputError(f"{root}: no crops for {dataset} split {split!r}\n{summary.format()}")
