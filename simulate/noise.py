@@ -1,0 +1,174 @@
+"""The sensor's imperfections: range noise and bias, quantisation, ray drop,
+beam divergence (footprint mixing at silhouette edges) and intensity.
+
+All parameters live in the sensor YAML (`noise:` and `intensity:` sections)
+and every random draw comes from a seeded `np.random.Generator`. The functions
+are pure numpy; `simulate.scan` calls them in this order per frame:
+
+1. `footprint_offsets` spreads each beam into sub-rays over its divergence cone;
+2. `mix_footprint` merges the sub-ray returns of a beam into one return:
+   sub-returns within `mix_distance_m` of each other merge into their
+   energy-weighted mean range (the "mixed pixels" seen between an arm and the
+   torso, or a leg and the ground), the strongest merged return wins;
+3. `return_signal` is the received power ~ reflectivity * cos(incidence) /
+   range^2 (summed over the footprint); `detection_probability` turns it into
+   the chance of a return (a soft threshold at the sensor's rated range for a
+   target of given reflectivity) times (1 - `drop_rate`);
+4. `noisy_range` adds the per-laser bias and Gaussian noise and quantises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+
+import numpy as np
+
+from lidarcap.config import ConfigError, rng
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseConfig:
+    """Noise model of one sensor (all lengths in metres)."""
+
+    range_sigma_m: float = field(default=0.02, metadata=rng(0.0, 1.0))
+    # A fixed range offset per laser, drawn once per sensor unit from `bias_seed`.
+    laser_bias_sigma_m: float = field(default=0.0, metadata=rng(0.0, 1.0))
+    bias_seed: int = field(default=0, metadata=rng(0, None))
+    quantize: bool = True
+    # Random loss of a return independent of the target.
+    drop_rate: float = field(default=0.0, metadata=rng(0.0, 1.0))
+    # Rated range: a target of `detect_reflectivity` at normal incidence is
+    # detected with probability 1/2 at `detect_range_m`.
+    detect_reflectivity: float = field(default=0.1, metadata=rng(0.0, 1.0, lo_open=True))
+    detect_range_m: float = field(default=100.0, metadata=rng(0.0, None, lo_open=True))
+    # Width of the soft threshold, in natural-log units of received power.
+    detect_softness: float = field(default=0.3, metadata=rng(0.0, 10.0, lo_open=True))
+    # Beam divergence: full angle at 1/e^2 intensity (rad); 0 = a thin ray.
+    divergence_rad: float = field(default=0.0, metadata=rng(0.0, 0.1))
+    subrays: int = field(default=7, metadata=rng(1, 64))
+    mix_distance_m: float = field(default=0.3, metadata=rng(0.0, None))
+    intensity_sigma: float = field(default=0.0, metadata=rng(0.0, 1.0))
+
+    def validate(self) -> None:
+        if self.divergence_rad > 0 and self.subrays < 2:
+            raise ConfigError("noise.subrays: beam divergence needs at least 2 sub-rays")
+
+
+@dataclasses.dataclass(frozen=True)
+class IntensityConfig:
+    """Surface reflectivities and the atmospheric loss used for intensity and ray drop."""
+
+    body_reflectivity: float = field(default=0.5, metadata=rng(0.0, 1.0))
+    background_reflectivity: float = field(default=0.2, metadata=rng(0.0, 1.0))
+    # CARLA's atmospheric attenuation default (reference/sensors.md section 7).
+    attenuation_per_m: float = field(default=0.004, metadata=rng(0.0, 1.0))
+
+
+def laser_bias(cfg: NoiseConfig, num_beams: int) -> np.ndarray:
+    """The fixed per-laser range bias of this sensor unit (same for every frame)."""
+    if cfg.laser_bias_sigma_m == 0:
+        return np.zeros(num_beams)
+    return np.random.default_rng(cfg.bias_seed).normal(0.0, cfg.laser_bias_sigma_m, num_beams)
+
+
+def footprint_offsets(cfg: NoiseConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-ray angular offsets (S,2) in radians and their weights (S,), summing to 1.
+
+    A centre ray plus a ring where the Gaussian beam profile exp(-2 theta^2 / w^2)
+    (w = the 1/e^2 half-angle) has fallen to 1/e, weighted by that profile.
+    """
+    if cfg.divergence_rad == 0 or cfg.subrays == 1:
+        return np.zeros((1, 2)), np.ones(1)
+    w = cfg.divergence_rad / 2.0
+    r = w / np.sqrt(2.0)
+    k = cfg.subrays - 1
+    ang = 2 * np.pi * np.arange(k) / k
+    offsets = np.vstack([[0.0, 0.0], np.c_[r * np.cos(ang), r * np.sin(ang)]])
+    weights = np.r_[1.0, np.full(k, np.exp(-1.0))]
+    return offsets, weights / weights.sum()
+
+
+def perturb_directions(dirs: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Unit directions (N,3) fanned out by angular offsets (S,2) -> (N*S,3), beam-major."""
+    if len(offsets) == 1:
+        return dirs
+    # An orthonormal frame (u, v) perpendicular to each beam direction.
+    up = np.where(np.abs(dirs[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    u = np.cross(dirs, up)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(dirs, u)
+    out = (dirs[:, None, :]
+           + np.tan(offsets[None, :, 0:1]) * u[:, None, :]
+           + np.tan(offsets[None, :, 1:2]) * v[:, None, :])
+    out /= np.linalg.norm(out, axis=2, keepdims=True)
+    return out.reshape(-1, 3)
+
+
+def return_signal(reflectivity: np.ndarray, cos_incidence: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Received power of a full-beam return, up to a constant: rho * |cos| / r^2 (0 for a miss)."""
+    with np.errstate(invalid="ignore"):
+        p = reflectivity * np.abs(cos_incidence) / np.maximum(dist, 1e-6) ** 2
+    return np.where(np.isfinite(dist), p, 0.0)
+
+
+def mix_footprint(dist: np.ndarray, power: np.ndarray, label: np.ndarray, weights: np.ndarray,
+                  mix_distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge the sub-returns (N,S) of each beam into one return.
+
+    `dist` is inf where a sub-ray missed; `power` is each sub-return's
+    `return_signal`; `weights` (S,) the beam profile. Sorted by range,
+    sub-returns closer than `mix_distance` to the previous one form a cluster;
+    the cluster with the most power is reported at its power-weighted mean
+    range. Returns range (inf if nothing came back), total power of that
+    return, and the label of its strongest sub-return.
+    """
+    n, s = dist.shape
+    rows = np.arange(n)[:, None]
+    order = np.argsort(dist, axis=1, kind="stable")
+    d = dist[rows, order]
+    e = power[rows, order] * weights[order]
+    lab = label[rows, order]
+    hit = np.isfinite(d)
+    d0 = np.where(hit, d, 0.0)
+    with np.errstate(invalid="ignore"):
+        gap = np.diff(d, axis=1, prepend=-np.inf)
+        cluster = np.cumsum(~(gap <= mix_distance), axis=1) - 1
+    flat = (rows * s + cluster)[hit]
+    e_sum = np.bincount(flat, weights=e[hit], minlength=n * s).reshape(n, s)
+    ed_sum = np.bincount(flat, weights=(e * d0)[hit], minlength=n * s).reshape(n, s)
+    best = np.argmax(e_sum, axis=1)
+    r = np.arange(n)
+    p_out = e_sum[r, best]
+    got = p_out > 0
+    rng_out = np.full(n, np.inf)
+    rng_out[got] = ed_sum[r, best][got] / p_out[got]
+    strongest = np.argmax(np.where((cluster == best[:, None]) & hit, e, -1.0), axis=1)
+    return rng_out, p_out, lab[r, strongest]
+
+
+def detection_probability(cfg: NoiseConfig, power: np.ndarray) -> np.ndarray:
+    """Probability that a return of this power is reported."""
+    threshold = cfg.detect_reflectivity / cfg.detect_range_m ** 2
+    z = (np.log(np.maximum(power, 1e-300)) - np.log(threshold)) / cfg.detect_softness
+    return (1.0 - cfg.drop_rate) / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+
+
+def noisy_range(cfg: NoiseConfig, reported: np.ndarray, bias: np.ndarray, gen: np.random.Generator,
+                resolution: float) -> np.ndarray:
+    """Reported ranges with the per-laser `bias` (N,), Gaussian noise and quantisation."""
+    out = reported + bias
+    if cfg.range_sigma_m > 0:
+        out = out + gen.normal(0.0, cfg.range_sigma_m, len(reported))
+    if cfg.quantize and resolution > 0:
+        out = np.round(out / resolution) * resolution
+    return out
+
+
+def intensity(cfg: IntensityConfig, power: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Intensity in [0, 1]: the return power range-compensated, times atmospheric loss.
+
+    For a full-beam return this is reflectivity * |cos(incidence)| * exp(-a r);
+    a partial footprint at a silhouette edge is proportionally dimmer.
+    """
+    return np.clip(power * dist ** 2 * np.exp(-cfg.attenuation_per_m * dist), 0.0, 1.0)

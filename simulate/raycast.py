@@ -1,0 +1,243 @@
+"""Which rays a sensor fires, and casting them against a moving body.
+
+Only the rays that can reach the body are generated: its axis-aligned box in
+the lidar frame gives an azimuth/elevation box, widened by a margin that
+covers beam-origin offsets and beam divergence, and for a spinning sensor each
+beam's columns inside that box are found arithmetically (no full-frame array).
+
+Rolling shutter: rays are grouped by firing time into bins short enough that
+no vertex moves more than `motion_tolerance_m` within a bin; for each bin the
+keyframed vertices are interpolated at the bin's mid time, the BVH is refit
+and the bin's rays are cast.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from simulate.embree import INVALID_ID, Scene
+from simulate.sensors import Sensor
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclasses.dataclass
+class Rays:
+    """Rays in the lidar frame (unit directions), with their sensor indices."""
+
+    origins: np.ndarray       # (N,3)
+    dirs: np.ndarray          # (N,3)
+    beam: np.ndarray          # (N,) index into the beam table (0 for a pattern sensor)
+    column: np.ndarray        # (N,) firing column, or ray index in the frame for a pattern
+    time: np.ndarray          # (N,) seconds from frame start
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def take(self, idx: np.ndarray) -> "Rays":
+        return Rays(self.origins[idx], self.dirs[idx], self.beam[idx], self.column[idx], self.time[idx])
+
+
+def _directions(azimuth: np.ndarray, elevation: np.ndarray) -> np.ndarray:
+    ce = np.cos(elevation)
+    return np.stack([ce * np.cos(azimuth), ce * np.sin(azimuth), np.sin(elevation)], axis=-1)
+
+
+def _rz(azimuth: np.ndarray, v: np.ndarray) -> np.ndarray:
+    c, s = np.cos(azimuth), np.sin(azimuth)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=-1)
+
+
+def _spinning_rays(sensor: Sensor, beam: np.ndarray, column: np.ndarray) -> Rays:
+    ba = sensor.beam_arrays
+    time = column * sensor.column_period + ba["time_offset"][beam]
+    spin = 1.0 if sensor.spin == "cw" else -1.0
+    az = (np.deg2rad(sensor.start_azimuth_deg) - spin * TWO_PI * sensor.rate_hz * time
+          + ba["azimuth_offset"][beam])
+    dirs = _directions(az, ba["elevation"][beam])
+    origins = _rz(az, ba["origin"][beam])
+    return Rays(origins, dirs, beam, column, time)
+
+
+def _pattern_rays(sensor: Sensor, frame_index: int, idx: np.ndarray | None = None) -> Rays:
+    pat = sensor.pattern_rays
+    n = sensor.pattern.rays_per_frame
+    col = np.arange(n) if idx is None else idx
+    rows = (frame_index * n + col) % len(pat)
+    dirs = _directions(pat[rows, 0], pat[rows, 1])
+    return Rays(np.zeros((len(col), 3)), dirs, np.zeros(len(col), np.int64), col,
+                col / (n * sensor.rate_hz))
+
+
+def frame_rays(sensor: Sensor, frame_index: int = 0) -> Rays:
+    """Every ray of one frame (the brute-force reference and full-frame baseline)."""
+    if sensor.kind == "pattern":
+        return _pattern_rays(sensor, frame_index)
+    nb = sensor.num_beams
+    lo, hi = sensor.column_window or (0, sensor.columns - 1)
+    cols = np.arange(lo, hi + 1)
+    beam = np.repeat(np.arange(nb), len(cols))
+    column = np.tile(cols, nb)
+    return _spinning_rays(sensor, beam, column)
+
+
+def angular_box(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, float] | None:
+    """Azimuth interval [a0, a1] (a1 - a0 < pi, or None for all around) and
+    elevation interval [e0, e1] covering an axis-aligned box seen from the origin.
+
+    Returns (a0, a1, e0, e1) with a0 = a1 = nan when the box surrounds the z axis.
+    """
+    x0, y0, z0 = lo
+    x1, y1, z1 = hi
+    # Nearest and farthest horizontal distances from the z axis to the box's xy rectangle.
+    rho_min = np.hypot(max(x0, 0.0, -x1), max(y0, 0.0, -y1))
+    rho_max = np.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
+    e1 = np.arctan2(z1, rho_min if z1 > 0 else rho_max)
+    e0 = np.arctan2(z0, rho_min if z0 < 0 else rho_max)
+    if rho_min == 0.0:
+        return np.nan, np.nan, e0, e1
+    cx, cy = np.array([x0, x1, x0, x1]), np.array([y0, y0, y1, y1])
+    centre = np.arctan2(0.5 * (y0 + y1), 0.5 * (x0 + x1))
+    rel = (np.arctan2(cy, cx) - centre + np.pi) % TWO_PI - np.pi
+    return centre + rel.min(), centre + rel.max(), e0, e1
+
+
+def _box_margin(sensor: Sensor, lo: np.ndarray, hi: np.ndarray, extra: float) -> float:
+    """Angular margin (rad): beam origins sit off the lidar axis, so a ray can
+    reach a point whose direction from the lidar origin differs by up to
+    asin(|origin| / distance). `extra` adds beam divergence."""
+    nearest = np.linalg.norm(np.clip(0.0, lo, hi))
+    r0 = 0.0
+    if sensor.kind == "spinning":
+        r0 = float(np.linalg.norm(sensor.beam_arrays["origin"], axis=1).max())
+    if nearest <= r0 * 1.01 + 1e-9:
+        return np.pi
+    return float(np.arcsin(min(1.0, r0 / nearest))) + extra + 1e-6
+
+
+def culled_rays(sensor: Sensor, lo: np.ndarray, hi: np.ndarray, frame_index: int = 0,
+                extra_margin: float = 0.0) -> Rays:
+    """The rays of one frame that can hit anything inside the lidar-frame box [lo, hi]."""
+    margin = _box_margin(sensor, lo, hi, extra_margin)
+    a0, a1, e0, e1 = angular_box(lo, hi)
+    e0, e1 = e0 - margin, e1 + margin
+    full_az = np.isnan(a0) or margin >= np.pi / 2 or (a1 - a0) + 2 * margin >= TWO_PI
+    if sensor.kind == "pattern":
+        pat = sensor.pattern_rays
+        n = sensor.pattern.rays_per_frame
+        rows = (frame_index * n + np.arange(n)) % len(pat)
+        el = pat[rows, 1]
+        keep = (el >= e0) & (el <= e1)
+        if not full_az:
+            centre = 0.5 * (a0 + a1)
+            half = 0.5 * (a1 - a0) + margin
+            keep &= np.abs((pat[rows, 0] - centre + np.pi) % TWO_PI - np.pi) <= half
+        return _pattern_rays(sensor, frame_index, np.flatnonzero(keep))
+
+    ba = sensor.beam_arrays
+    beams = np.flatnonzero((ba["elevation"] >= e0) & (ba["elevation"] <= e1))
+    lo_c, hi_c = sensor.column_window or (0, sensor.columns - 1)
+    if full_az or len(beams) == 0:
+        cols = np.arange(lo_c, hi_c + 1)
+        return _spinning_rays(sensor, np.repeat(beams, len(cols)), np.tile(cols, len(beams)))
+    # alpha(b, c) = beta_b - step * c; find c with alpha in [a0 - m, a1 + m] modulo 2 pi.
+    spin = 1.0 if sensor.spin == "cw" else -1.0
+    step = spin * TWO_PI * sensor.rate_hz * sensor.column_period
+    beta = (np.deg2rad(sensor.start_azimuth_deg) + ba["azimuth_offset"][beams]
+            - spin * TWO_PI * sensor.rate_hz * ba["time_offset"][beams])
+    lo_a, hi_a = a0 - margin, a1 + margin
+    if step < 0:
+        lo_a, hi_a = hi_a, lo_a
+    # Candidate wraps k: alpha = target + 2 pi k for targets within one turn of beta.
+    k = np.arange(-2, 3)[None, :] + np.floor((beta[:, None] - 0.5 * (a0 + a1)) / TWO_PI)
+    c_first = np.ceil((beta[:, None] - hi_a - TWO_PI * k) / step)
+    c_last = np.floor((beta[:, None] - lo_a - TWO_PI * k) / step)
+    c_first = np.maximum(c_first, lo_c)
+    c_last = np.minimum(c_last, hi_c)
+    counts = np.maximum(c_last - c_first + 1, 0).astype(np.int64).ravel()
+    total = int(counts.sum())
+    beam = np.repeat(np.repeat(beams, k.shape[1]), counts)
+    starts = np.repeat(c_first.ravel().astype(np.int64), counts)
+    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    column = starts + offsets
+    # Overlapping wraps (a box wider than one turn minus a column) could repeat a column.
+    if total and len(np.unique(beam * (hi_c + 1) + column)) != total:
+        key, first = np.unique(beam * (hi_c + 1) + column, return_index=True)
+        beam, column = beam[np.sort(first)], column[np.sort(first)]
+    return _spinning_rays(sensor, beam, column)
+
+
+@dataclasses.dataclass
+class Hits:
+    """First hits along rays: distance from the ray origin (inf = miss),
+    geometry id and triangle id."""
+
+    dist: np.ndarray
+    geom: np.ndarray
+    prim: np.ndarray
+
+
+def time_bins(times: np.ndarray, max_speed: float, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Group firing times so that a point moving at `max_speed` moves at most
+    `tolerance` between a bin's mid time and any ray in it.
+
+    Returns (bin index per ray, mid time per bin).
+    """
+    if len(times) == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    t0, t1 = float(times.min()), float(times.max())
+    if max_speed <= 0 or (t1 - t0) * max_speed <= 2 * tolerance:
+        return np.zeros(len(times), np.int64), np.array([0.5 * (t0 + t1)])
+    width = 2 * tolerance / max_speed
+    idx = np.minimum(((times - t0) / width).astype(np.int64), int((t1 - t0) / width))
+    used, inverse = np.unique(idx, return_inverse=True)
+    # Mid time of each bin's actual rays keeps the worst-case error within tolerance.
+    tmin = np.full(len(used), np.inf)
+    tmax = np.full(len(used), -np.inf)
+    np.minimum.at(tmin, inverse, times)
+    np.maximum.at(tmax, inverse, times)
+    return inverse, 0.5 * (tmin + tmax)
+
+
+def interpolate_keyframes(keyframes: np.ndarray, key_times: np.ndarray, t: float) -> np.ndarray:
+    """Vertices at time t, linear between keyframes, held outside their range."""
+    if len(keyframes) == 1 or t <= key_times[0]:
+        return keyframes[0]
+    if t >= key_times[-1]:
+        return keyframes[-1]
+    j = int(np.searchsorted(key_times, t, side="right")) - 1
+    w = (t - key_times[j]) / (key_times[j + 1] - key_times[j])
+    return keyframes[j] + w * (keyframes[j + 1] - keyframes[j])
+
+
+def max_vertex_speed(keyframes: np.ndarray, key_times: np.ndarray) -> float:
+    """An upper bound on any vertex's speed between keyframes (m/s)."""
+    if len(keyframes) < 2:
+        return 0.0
+    step = np.abs(np.diff(keyframes, axis=0)).max(axis=(1, 2))   # per segment, per axis
+    return float(np.max(np.sqrt(3.0) * step / np.diff(key_times)))
+
+
+def cast_rolling(scene: Scene, body_id: int, keyframes: np.ndarray, key_times: np.ndarray,
+                 origins: np.ndarray, dirs: np.ndarray, times: np.ndarray, tnear: float, tfar: float,
+                 tolerance: float) -> tuple[Hits, np.ndarray, list[np.ndarray]]:
+    """Cast world-frame rays with the body at each ray's firing time.
+
+    Returns the hits, the bin index of each ray and the body vertices used per bin.
+    """
+    n = len(times)
+    dist = np.full(n, np.inf)
+    geom = np.full(n, INVALID_ID, dtype=np.uint32)
+    prim = np.zeros(n, dtype=np.uint32)
+    bins, mids = time_bins(times, max_vertex_speed(keyframes, key_times), tolerance)
+    poses = []
+    for b, t in enumerate(mids):
+        verts = interpolate_keyframes(keyframes, key_times, t)
+        poses.append(verts)
+        scene.set_vertices(body_id, verts)
+        sel = np.flatnonzero(bins == b) if len(mids) > 1 else slice(None)
+        d, g, p = scene.intersect(origins[sel], dirs[sel], tnear, tfar)
+        dist[sel], geom[sel], prim[sel] = d, g, p
+    return Hits(dist, geom, prim), bins, poses

@@ -1,0 +1,307 @@
+"""`scan_mesh`: one LiDAR frame of a (moving) body mesh and optional static scenery.
+
+    scan = scan_mesh(sensor, vertices, faces, noise=None, seed=0, times=None,
+                     extra_meshes=None, pose=None)
+
+The Embree scene (and its BVH) is kept between calls while the body's faces
+and the static meshes stay the same; a new pose only refits it. `Scanner`
+holds that state explicitly for callers that prefer it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import OrderedDict
+from typing import Any, Sequence
+
+import numpy as np
+
+from lidarcap.config import from_dict
+from lidarcap.errors import InputError
+from simulate import noise as nz
+from simulate.embree import INVALID_ID, Scene
+from simulate.raycast import Rays, cast_rolling, culled_rays, frame_rays
+from simulate.sensors import Sensor
+
+# Rolling-shutter bins: no vertex moves more than this between a ray's firing
+# time and the time its bin was cast at.
+MOTION_TOLERANCE_M = 0.002
+
+
+@dataclasses.dataclass
+class Scan:
+    """One frame's returns, in firing order."""
+
+    points: np.ndarray      # (N,3) float64, sensor frame (x forward, y left, z up)
+    ring: np.ndarray        # (N,) int32, range-image row, 0 = highest beam
+    column: np.ndarray      # (N,) int32, firing column (ray index in the frame for Livox)
+    time: np.ndarray        # (N,) float64, seconds from frame start
+    range: np.ndarray       # (N,) float64, range as the sensor reports it (m)
+    intensity: np.ndarray   # (N,) float64 in [0, 1]
+    label: np.ndarray       # (N,) int32, 0 = body, i = extra_meshes[i - 1]
+
+    def __len__(self) -> int:
+        return len(self.range)
+
+    @classmethod
+    def empty(cls) -> "Scan":
+        i, f = np.zeros(0, np.int32), np.zeros(0)
+        return cls(np.zeros((0, 3)), i, i.copy(), f, f.copy(), f.copy(), i.copy())
+
+
+def _as_mesh(item: Any, where: str) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(vertices, faces[, reflectivity]) tuple or any object with .vertices/.faces (trimesh)."""
+    refl = None
+    if hasattr(item, "vertices") and hasattr(item, "faces"):
+        v, f = item.vertices, item.faces
+    elif isinstance(item, (tuple, list)) and len(item) in (2, 3):
+        v, f = item[0], item[1]
+        refl = None if len(item) == 2 else float(item[2])
+    else:
+        raise InputError(f"{where}: expected (vertices, faces), (vertices, faces, reflectivity) "
+                         f"or a mesh object with .vertices and .faces")
+    return _check_vertices(v, where), _check_faces(f, len(v), where), refl
+
+
+def _check_vertices(v: Any, where: str, keyframes: bool = False) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    ok = v.ndim == 2 and v.shape[1] == 3 or (keyframes and v.ndim == 3 and v.shape[2] == 3)
+    if not ok or v.shape[-2] == 0:
+        want = "(V,3) or keyframes (K,V,3)" if keyframes else "(V,3)"
+        raise InputError(f"{where}: expected vertices of shape {want}, got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{where}: vertices contain NaN or inf")
+    return v
+
+
+def _check_faces(f: Any, nv: int, where: str) -> np.ndarray:
+    f = np.asarray(f)
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or not np.issubdtype(f.dtype, np.integer):
+        raise InputError(f"{where}: expected integer faces of shape (F,3), got {f.dtype} {f.shape}")
+    if f.min() < 0 or f.max() >= nv:
+        raise InputError(f"{where}: face indices must lie in 0..{nv - 1}")
+    return f
+
+
+def _check_pose(pose: Any) -> np.ndarray:
+    if pose is None:
+        return np.eye(4)
+    m = np.asarray(pose, dtype=np.float64)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)) or not np.allclose(m[3], [0, 0, 0, 1]) \
+            or not np.allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3), atol=1e-6):
+        raise InputError("pose: expected a rigid 4x4 world_from_sensor matrix")
+    return m
+
+
+def resolve_noise(sensor: Sensor, noise: Any) -> nz.NoiseConfig | None:
+    """None -> exact; True or "default" -> the sensor's defaults; a NoiseConfig;
+    or a dict of fields set on top of the sensor's defaults."""
+    if noise is None or noise is False:
+        return None
+    if noise is True or noise == "default":
+        return sensor.noise
+    if isinstance(noise, nz.NoiseConfig):
+        return noise
+    if isinstance(noise, dict):
+        return from_dict(nz.NoiseConfig, {**dataclasses.asdict(sensor.noise), **noise}, prefix="noise")
+    raise InputError(f"noise: expected None, True, 'default', a NoiseConfig or a dict, got {noise!r}")
+
+
+class Scanner:
+    """An Embree scene with one deformable body and static meshes, for one sensor."""
+
+    def __init__(self, faces: np.ndarray, num_vertices: int,
+                 extra_meshes: Sequence[Any] | None = None):
+        self.faces = _check_faces(faces, num_vertices, "faces").astype(np.int64)
+        self.num_vertices = num_vertices
+        self.scene = Scene()
+        self.body_id = self.scene.add_mesh(np.zeros((num_vertices, 3)), self.faces, dynamic=True)
+        self.extras = [_as_mesh(m, f"extra_meshes[{i}]") for i, m in enumerate(extra_meshes or ())]
+        for v, f, _ in self.extras:
+            self.scene.add_mesh(v, f)
+        # Triangle corner positions of the static meshes, for exact float64 hit distances.
+        self._extra_tris = [v[f] for v, f, _ in self.extras]
+
+    def matches(self, faces: np.ndarray, num_vertices: int, extra_meshes: Sequence[Any] | None) -> bool:
+        extra_meshes = list(extra_meshes or ())
+        if num_vertices != self.num_vertices or faces.shape != self.faces.shape \
+                or not np.array_equal(faces, self.faces) or len(extra_meshes) != len(self.extras):
+            return False
+        for item, (v, f, refl) in zip(extra_meshes, self.extras):
+            ev, ef, er = _as_mesh(item, "extra_meshes")
+            if er != refl or ev.shape != v.shape or ef.shape != f.shape \
+                    or not np.array_equal(ev, v) or not np.array_equal(ef, f):
+                return False
+        return True
+
+    def scan(self, sensor: Sensor, vertices: np.ndarray, noise: Any = None, seed: int = 0,
+             times: np.ndarray | None = None, pose: np.ndarray | None = None, *,
+             frame_index: int = 0, cull: bool = True, reflectivity: float | None = None,
+             motion_tolerance_m: float = MOTION_TOLERANCE_M) -> Scan:
+        keyframes, key_times = _keyframes(vertices, times, self.num_vertices)
+        cfg = resolve_noise(sensor, noise)
+        world_from_sensor = _check_pose(pose)
+        world_from_lidar = world_from_sensor @ sensor.lidar_to_sensor_matrix
+        lidar_from_world = np.linalg.inv(world_from_lidar)
+
+        offsets, weights = nz.footprint_offsets(cfg) if cfg is not None else (np.zeros((1, 2)), np.ones(1))
+        if cull:
+            lo_w, hi_w = keyframes.min(axis=(0, 1)), keyframes.max(axis=(0, 1))
+            corners = np.array(np.meshgrid(*zip(lo_w, hi_w), indexing="ij")).reshape(3, -1).T
+            c_l = corners @ lidar_from_world[:3, :3].T + lidar_from_world[:3, 3]
+            spread = float(np.abs(offsets).max()) if cfg is not None else 0.0
+            rays = culled_rays(sensor, c_l.min(axis=0), c_l.max(axis=0), frame_index,
+                               extra_margin=np.sqrt(2.0) * spread)
+        else:
+            rays = frame_rays(sensor, frame_index)
+        if len(rays) == 0:
+            return Scan.empty()
+
+        s = len(offsets)
+        sub_dirs = nz.perturb_directions(rays.dirs, offsets)
+        sub_orig = np.repeat(rays.origins, s, axis=0) if s > 1 else rays.origins
+        sub_time = np.repeat(rays.time, s) if s > 1 else rays.time
+        R, t = world_from_lidar[:3, :3], world_from_lidar[:3, 3]
+        o_w = sub_orig @ R.T + t
+        d_w = sub_dirs @ R.T
+        range_offset = sensor.beam_arrays["range_offset"][rays.beam] if sensor.kind == "spinning" \
+            else np.zeros(len(rays))
+        max_off = float(range_offset.max())
+        tnear = max(0.0, sensor.min_range_m - max_off - 1e-3)
+        tfar = sensor.max_range_m + 1e-3
+        hits, bins, poses = cast_rolling(self.scene, self.body_id, keyframes, key_times, o_w, d_w,
+                                         sub_time, tnear, tfar, motion_tolerance_m)
+        dist, cos_inc = self._refine(o_w, d_w, hits, bins, poses)
+        label = np.where(hits.geom == INVALID_ID, -1, hits.geom.astype(np.int64))
+
+        refl_table = np.array([sensor.intensity.body_reflectivity if reflectivity is None else reflectivity]
+                              + [sensor.intensity.background_reflectivity if r is None else r
+                                 for _, _, r in self.extras])
+        power = nz.return_signal(refl_table[np.maximum(label, 0)], cos_inc, dist)
+        if s > 1:
+            dist, power, label = nz.mix_footprint(dist.reshape(-1, s), power.reshape(-1, s),
+                                                  label.reshape(-1, s), weights, cfg.mix_distance_m)
+        got = np.isfinite(dist)
+        rays, dist, power, label, range_offset = (rays.take(got), dist[got], power[got], label[got],
+                                                  range_offset[got])
+        reported = dist + range_offset
+        if cfg is not None:
+            gen = np.random.default_rng(seed)
+            # Fixed draw order (drop, range, intensity) over the returns, so a seed fixes the frame.
+            u = gen.random(len(dist))
+            reported = nz.noisy_range(cfg, reported, _laser_bias(sensor, cfg)[rays.beam], gen,
+                                      sensor.range_resolution_m)
+            inten = nz.intensity(sensor.intensity, power, dist)
+            if cfg.intensity_sigma > 0:
+                inten = np.clip(inten + gen.normal(0.0, cfg.intensity_sigma, len(inten)), 0.0, 1.0)
+            keep = u < nz.detection_probability(cfg, power)
+        else:
+            inten = nz.intensity(sensor.intensity, power, dist)
+            keep = np.ones(len(dist), bool)
+        keep &= (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
+        rays, reported, inten, label, range_offset = (rays.take(keep), reported[keep], inten[keep],
+                                                      label[keep], range_offset[keep])
+        p_l = rays.origins + (reported - range_offset)[:, None] * rays.dirs
+        L = sensor.lidar_to_sensor_matrix
+        points = p_l @ L[:3, :3].T + L[:3, 3]
+        ring = sensor.beam_arrays["ring"][rays.beam] if sensor.kind == "spinning" \
+            else np.zeros(len(rays), np.int64)
+        return Scan(points, ring.astype(np.int32), rays.column.astype(np.int32), rays.time.astype(np.float64),
+                    reported, inten, label.astype(np.int32))
+
+    def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray,
+                poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Float64 hit distances and cos(incidence) from the hit triangles' planes
+        (Embree works in float32)."""
+        dist = hits.dist.astype(np.float64)
+        cos = np.zeros(len(dist))
+        hit = np.flatnonzero(hits.geom != INVALID_ID)
+        if len(hit) == 0:
+            return dist, cos
+        tri = np.empty((len(hit), 3, 3))
+        g = hits.geom[hit]
+        p = hits.prim[hit].astype(np.int64)
+        body = g == self.body_id
+        if body.any():
+            hb = hit[body]
+            bb = bins[hb] if len(poses) > 1 else np.zeros(len(hb), np.int64)
+            for b in np.unique(bb):
+                sel = np.flatnonzero(body)[bb == b]
+                tri[sel] = poses[b][self.faces[p[sel]]]
+        for k, tris in enumerate(self._extra_tris):
+            sel = np.flatnonzero(g == k + 1)
+            tri[sel] = tris[p[sel]]
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        dn = np.einsum("ij,ij->i", d[hit], n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t64 = np.einsum("ij,ij->i", tri[:, 0] - o[hit], n) / dn
+        t32 = dist[hit]
+        good = np.isfinite(t64) & (np.abs(t64 - t32) <= 1e-3 * np.maximum(1.0, t32))
+        dist[hit] = np.where(good, t64, t32)
+        cos[hit] = np.abs(dn)
+        return dist, cos
+
+
+def _keyframes(vertices: Any, times: Any, nv: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    v = _check_vertices(vertices, "vertices", keyframes=True)
+    if v.ndim == 2:
+        v = v[None]
+    if nv is not None and v.shape[1] != nv:
+        raise InputError(f"vertices: expected {nv} vertices per frame, got {v.shape[1]}")
+    if len(v) == 1:
+        return v, np.zeros(1) if times is None else _check_times(times, 1)
+    if times is None:
+        raise InputError(f"times: {len(v)} keyframes of vertices need their times (K,) in seconds")
+    return v, _check_times(times, len(v))
+
+
+def _check_times(times: Any, k: int) -> np.ndarray:
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    if t.shape != (k,) or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise InputError(f"times: expected {k} increasing finite times in seconds, got {np.asarray(times)!r}")
+    return t
+
+
+_BIAS_CACHE: dict[tuple, np.ndarray] = {}
+
+
+def _laser_bias(sensor: Sensor, cfg: nz.NoiseConfig) -> np.ndarray:
+    key = (sensor.num_beams, cfg.laser_bias_sigma_m, cfg.bias_seed)
+    if key not in _BIAS_CACHE:
+        _BIAS_CACHE[key] = nz.laser_bias(cfg, sensor.num_beams)
+    return _BIAS_CACHE[key]
+
+
+_SCANNERS: "OrderedDict[int, Scanner]" = OrderedDict()
+_MAX_SCANNERS = 4
+
+
+def _scanner_for(faces: Any, num_vertices: int, extra_meshes: Sequence[Any] | None) -> Scanner:
+    faces = _check_faces(faces, num_vertices, "faces")
+    for key, sc in _SCANNERS.items():
+        if sc.matches(faces, num_vertices, extra_meshes):
+            _SCANNERS.move_to_end(key)
+            return sc
+    sc = Scanner(faces, num_vertices, extra_meshes)
+    _SCANNERS[id(sc)] = sc
+    while len(_SCANNERS) > _MAX_SCANNERS:
+        _SCANNERS.popitem(last=False)
+    return sc
+
+
+def scan_mesh(sensor: Sensor, vertices: np.ndarray, faces: np.ndarray, noise: Any = None, seed: int = 0,
+              times: np.ndarray | None = None, extra_meshes: Sequence[Any] | None = None,
+              pose: np.ndarray | None = None, **options: Any) -> Scan:
+    """Scan a body mesh (static (V,3), or keyframes (K,V,3) at `times` (K,) seconds
+    from frame start) plus static `extra_meshes`, all in the sensor frame unless
+    `pose` (4x4 world_from_sensor) is given.
+
+    `noise=None` is an exact scan; True uses the sensor's noise defaults; a dict
+    overrides some of them. Options: frame_index (Livox pattern position),
+    cull (False casts the whole frame), reflectivity (of the body),
+    motion_tolerance_m (rolling-shutter bin size).
+    """
+    v = _check_vertices(vertices, "vertices", keyframes=True)
+    scanner = _scanner_for(faces, v.shape[-2], extra_meshes)
+    return scanner.scan(sensor, v, noise=noise, seed=seed, times=times, pose=pose, **options)
