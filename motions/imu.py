@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from motions.mjcf import Humanoid, build_humanoid, clip_arrays, clip_qpos
+from motions.mjcf import Humanoid, as_clip, build_humanoid, clip_qpos
 from motions.rotations import matrix_to_axis_angle, quaternion_to_matrix
 
 
@@ -102,13 +102,11 @@ def synthesize_imu(body, clip, betas=None, humanoid: Humanoid | None = None) -> 
     or a mapping with those keys; `betas` overrides the clip's. A prebuilt
     `humanoid` for the same shape skips rebuilding the MJCF.
     """
-    pose, trans, fps, clip_betas = clip_arrays(clip)
-    if betas is None:
-        betas = clip_betas
+    clip = as_clip(clip)
     if humanoid is None:
-        humanoid = build_humanoid(body, betas)
-    qpos = clip_qpos(humanoid, pose, trans)
-    qvel, qacc = joint_derivatives(humanoid.model, qpos, 1.0 / fps)
+        humanoid = build_humanoid(body, clip.betas if betas is None else betas)
+    qpos = clip_qpos(humanoid, clip.pose, clip.trans)
+    qvel, qacc = joint_derivatives(humanoid.model, qpos, 1.0 / clip.fps)
     sensors = sensor_trajectory(_kinematic_model(humanoid.model), qpos, qvel, qacc)
     idx = humanoid.sensor_adr[:, :, None] + np.arange(3)   # (17, 2, 3)
     readings = sensors[:, idx]                              # (T, 17, 2, 3)

@@ -41,6 +41,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from lidarcap.errors import InputError
+from motions.clips import MotionClip
 from motions.rotations import axis_angle_to_matrix, matrix_to_quaternion
 from motions.smpl_file import NUM_JOINTS, SMPL_JOINT_NAMES
 
@@ -212,16 +213,17 @@ def _cone_degrees(limit: JointLimit) -> float:
 
 
 def _site_pos(cap: Capsule, side: np.ndarray) -> np.ndarray:
-    axis = cap.end - cap.start
-    n = np.linalg.norm(axis)
-    out = side.astype(float)
-    if n > 1e-9:
-        axis = axis / n
-        out = out - (out @ axis) * axis
-    norm = np.linalg.norm(out)
-    if norm < 1e-6:  # side along the axis: sit on the cap instead
-        out, norm = side.astype(float), 1.0
-    return cap.centre + cap.radius * out / norm
+    """On the capsule's surface at mid-length, towards `side` (on the cap if `side` runs along the axis)."""
+    side = side / np.linalg.norm(side)
+    seg = cap.end - cap.start
+    length = np.linalg.norm(seg)
+    if length < 1e-9:
+        return cap.centre + cap.radius * side
+    axis = seg / length
+    perp = side - (side @ axis) * axis
+    if np.linalg.norm(perp) > 1e-6:
+        return cap.centre + cap.radius * perp / np.linalg.norm(perp)
+    return (cap.end if side @ axis > 0 else cap.start) + cap.radius * side
 
 
 def _xml(rest_joints: np.ndarray, capsules, parents, exclusions) -> str:
@@ -276,15 +278,20 @@ def _xml(rest_joints: np.ndarray, capsules, parents, exclusions) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _contact_pairs(model, data) -> list[tuple[int, int, float]]:
-    """(body1, body2, penetration depth) of every capsule contact at the current qpos."""
+def contact_pairs(model, data) -> list[tuple[str, str, float]]:
+    """(body, body, penetration depth in m) of every capsule contact at data.qpos.
+
+    The two names are SMPL joint names in SMPL order.
+    """
     import mujoco
     mujoco.mj_kinematics(model, data)
     mujoco.mj_collision(model, data)
     out = []
     for i in range(data.ncon):
         c = data.contact[i]
-        out.append((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2]), float(-c.dist)))
+        names = sorted((mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g])
+                        for g in (c.geom1, c.geom2)), key=SMPL_JOINT_NAMES.index)
+        out.append((names[0], names[1], float(-c.dist)))
     return out
 
 
@@ -299,9 +306,7 @@ def build_humanoid(body, betas=None, radius_percentile: float = 50.0) -> Humanoi
     # a glitch: compile once, find them, and exclude those pairs from collision.
     model = mujoco.MjModel.from_xml_string(_xml(rest, capsules, parents, ()))
     data = mujoco.MjData(model)
-    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(model.nbody)]
-    touching = sorted({tuple(sorted((names[a], names[b]), key=SMPL_JOINT_NAMES.index))
-                       for a, b, _ in _contact_pairs(model, data)})
+    touching = sorted({(a, b) for a, b, _ in contact_pairs(model, data)})
     xml = _xml(rest, capsules, parents, touching)
     if touching:
         model = mujoco.MjModel.from_xml_string(xml)
@@ -330,25 +335,14 @@ def clip_qpos(humanoid: Humanoid, pose: np.ndarray, trans: np.ndarray) -> np.nda
     return qpos
 
 
-def clip_arrays(clip) -> tuple[np.ndarray, np.ndarray, float, np.ndarray | None]:
-    """(pose (T, 72), trans (T, 3), fps, betas or None) from a MotionClip-like object or a mapping."""
-    get = clip.get if isinstance(clip, dict) else (lambda k, d=None: getattr(clip, k, d))
-    name = getattr(clip, "source", None) or getattr(clip, "kind", None) or "clip"
-    pose, trans, fps, betas = get("pose"), get("trans"), get("fps"), get("betas")
-    if pose is None or trans is None or fps is None:
-        raise InputError(f"{name}: a clip needs pose (T, 72), trans (T, 3) and fps")
-    pose = np.asarray(pose, dtype=np.float64)
-    trans = np.asarray(trans, dtype=np.float64)
-    if pose.ndim != 2 or pose.shape[1] != 3 * NUM_JOINTS or pose.shape[0] < 1:
-        raise InputError(f"{name}: pose: expected shape (T, 72) with T >= 1, got {pose.shape}")
-    if trans.shape != (pose.shape[0], 3):
-        raise InputError(f"{name}: trans: expected shape ({pose.shape[0]}, 3), got {trans.shape}")
-    if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(trans))):
-        raise InputError(f"{name}: pose/trans contain NaN or inf")
-    try:
-        fps = float(fps)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: fps: expected a positive number, got {fps!r}") from None
-    if not (np.isfinite(fps) and fps > 0):
-        raise InputError(f"{name}: fps: expected a positive number, got {fps!r}")
-    return pose, trans, fps, (None if betas is None else np.asarray(betas, dtype=np.float64))
+
+def as_clip(clip) -> MotionClip:
+    """A MotionClip from itself, an object with its attributes, or a mapping with its keys."""
+    if isinstance(clip, MotionClip):
+        return clip
+    get = clip.get if isinstance(clip, dict) else (lambda key, default=None: getattr(clip, key, default))
+    missing = [k for k in ("pose", "trans", "fps") if get(k) is None]
+    if missing:
+        raise InputError(f"clip: missing {', '.join(missing)}; a clip needs pose (T, 72), trans (T, 3) and fps")
+    return MotionClip(pose=get("pose"), trans=get("trans"), fps=get("fps"), kind=get("kind", "") or "",
+                      source=get("source", "") or "", betas=get("betas"))

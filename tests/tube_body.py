@@ -20,7 +20,7 @@ LIMB_RADIUS = {
     20: 0.030, 21: 0.030, 22: 0.020, 23: 0.020,
 }
 TORSO = {0: (0.15, 0.10, 0.98), 3: (0.14, 0.10, 1.10), 6: (0.15, 0.10, 1.19), 9: (0.16, 0.10, 1.38)}
-LEAF_DIRECTION = {15: (0.0, 0.20, 0.0), 22: (0.08, 0.0, 0.0), 23: (-0.08, 0.0, 0.0),
+LEAF_DIRECTION = {15: (0.0, 0.25, 0.0), 22: (0.08, 0.0, 0.0), 23: (-0.08, 0.0, 0.0),
                   10: (0.0, 0.0, 0.08), 11: (0.0, 0.0, 0.08)}
 
 
@@ -29,8 +29,9 @@ def _ring(centre, u, v, a, b, n):
     return centre + a * np.cos(phi)[:, None] * u + b * np.sin(phi)[:, None] * v
 
 
-def tube_model(rings: int = 6, around: int = 16) -> dict[str, np.ndarray]:
-    """Arrays of the tube body, keyed as in the official SMPL files."""
+def tube_model(rings: int = 6, around: int = 16, radius: dict[int, float] | None = None) -> dict[str, np.ndarray]:
+    """Arrays of the tube body, keyed as in the official SMPL files; `radius` overrides limb radii."""
+    radii = {**LIMB_RADIUS, **(radius or {})}
     verts, owner, first = [], [], {}
     for j in range(24):
         first[j] = len(verts)
@@ -49,7 +50,7 @@ def tube_model(rings: int = 6, around: int = 16) -> dict[str, np.ndarray]:
         u /= np.linalg.norm(u)
         v = np.cross(axis, u)
         for t in np.linspace(0.0, 0.85, rings):
-            verts += list(_ring(REST_JOINTS[j] + t * bone, u, v, LIMB_RADIUS[j], LIMB_RADIUS[j], around))
+            verts += list(_ring(REST_JOINTS[j] + t * bone, u, v, radii[j], radii[j], around))
         owner += [j] * (around * rings)
     v_template = np.array(verts)
     V = len(v_template)

@@ -1,0 +1,172 @@
+"""Per-clip plausibility report: is this motion something a body could do?
+
+Four checks, each with a threshold in `PlausibilityConfig`:
+- ground penetration: the lowest posed vertex below the ground plane y = 0;
+- foot skating: horizontal speed of foot vertices while they touch the ground;
+- self-penetration: MuJoCo capsule contacts between bones that are neither
+  parent and child nor already touching in the rest pose (motions.mjcf);
+- joint limits: each SMPL joint's swing–twist angles against `mjcf.JOINT_LIMITS`.
+The report is a JSON-ready dict with a `passed` verdict and one entry per check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+
+import numpy as np
+
+from lidarcap.config import rng, to_dict
+from motions.clips import posed_vertices
+from motions.mjcf import Humanoid, as_clip, build_humanoid, clip_qpos, contact_pairs, joint_limit
+from motions.rotations import axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle
+from motions.smpl_file import NUM_JOINTS, SMPL_JOINT_NAMES
+
+AXES = "xyz"
+FOOT_JOINTS = {"left": (7, 10), "right": (8, 11)}  # ankle and toes of each side
+
+
+@dataclasses.dataclass
+class PlausibilityConfig:
+    """Thresholds; a clip passes when every check stays within them."""
+
+    # Lowest vertex may dip this far below y = 0 (skinning and grounding noise).
+    ground_tolerance: float = field(default=0.02, metadata=rng(0.0, 0.5))
+    # A foot vertex below this height (m) is in contact with the ground.
+    contact_height: float = field(default=0.03, metadata=rng(0.001, 0.5))
+    # Horizontal speed (m/s) of a foot's contact vertices that counts as skating ...
+    skate_speed: float = field(default=0.3, metadata=rng(0.0, 10.0, lo_open=True))
+    # ... and the share of contact frames allowed above it (heel strike and toe-off blur it).
+    skate_fraction: float = field(default=0.1, metadata=rng(0.0, 1.0))
+    # Capsule overlap (m) beyond which two bones interpenetrate.
+    penetration_depth: float = field(default=0.03, metadata=rng(0.0, 1.0))
+    # Degrees allowed beyond the anatomical ranges in mjcf.JOINT_LIMITS.
+    joint_limit_margin: float = field(default=15.0, metadata=rng(0.0, 180.0))
+    # Capsule radius: this percentile of the owned vertices' distance to the bone axis.
+    capsule_radius_percentile: float = field(default=50.0, metadata=rng(1.0, 100.0))
+
+
+def _ground(lowest: np.ndarray, cfg: PlausibilityConfig) -> dict:
+    worst = int(np.argmin(lowest))
+    below = lowest < -cfg.ground_tolerance
+    return {"passed": bool(not below.any()), "min_height_m": float(lowest[worst]), "worst_frame": worst,
+            "frames_below": int(below.sum()), "max_lowest_height_m": float(lowest.max())}
+
+
+def _skating(foot_paths: dict[str, np.ndarray], fps: float, cfg: PlausibilityConfig) -> dict:
+    """foot_paths[side]: (T, n, 3) positions of that foot's vertices."""
+    speeds, where = [], []
+    for side, p in foot_paths.items():
+        if len(p) < 2:
+            continue
+        touching = p[..., 1] < cfg.contact_height
+        both = touching[1:] & touching[:-1]                     # in contact across the step
+        step = np.linalg.norm((p[1:] - p[:-1])[..., [0, 2]], axis=-1) * fps
+        for t in np.flatnonzero(both.any(axis=1)):
+            # The median over the touching vertices: a rolling foot has some still, some lifting.
+            speeds.append(float(np.median(step[t][both[t]])))
+            where.append((side, int(t)))
+    if not speeds:
+        return {"passed": True, "contact_frames": 0, "skating_frames": 0, "skating_fraction": 0.0,
+                "median_speed_m_s": 0.0, "max_speed_m_s": 0.0, "worst": None}
+    speeds = np.array(speeds)
+    fast = speeds > cfg.skate_speed
+    i = int(np.argmax(speeds))
+    fraction = float(fast.mean())
+    return {"passed": bool(fraction <= cfg.skate_fraction), "contact_frames": int(len(speeds)),
+            "skating_frames": int(fast.sum()), "skating_fraction": fraction,
+            "median_speed_m_s": float(np.median(speeds)), "max_speed_m_s": float(speeds[i]),
+            "worst": {"foot": where[i][0], "frame": where[i][1]}}
+
+
+def _self_penetration(humanoid: Humanoid, qpos: np.ndarray, cfg: PlausibilityConfig) -> dict:
+    import mujoco
+    model = humanoid.model
+    data = mujoco.MjData(model)
+    pairs: dict[str, float] = {}
+    frames, worst = 0, (0.0, None, None)
+    for t in range(qpos.shape[0]):
+        data.qpos[:] = qpos[t]
+        deep = False
+        for a, b, depth in contact_pairs(model, data):
+            if depth <= cfg.penetration_depth:
+                continue
+            deep = True
+            key = f"{a}|{b}"
+            pairs[key] = max(pairs.get(key, 0.0), depth)
+            if depth > worst[0]:
+                worst = (depth, t, key)
+        frames += deep
+    return {"passed": frames == 0, "frames": frames, "max_depth_m": worst[0], "worst_frame": worst[1],
+            "worst_pair": worst[2], "pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1])),
+            "excluded_rest_pairs": ["|".join(p) for p in humanoid.excluded_pairs]}
+
+
+def swing_twist_degrees(pose: np.ndarray) -> np.ndarray:
+    """(T, 24, 3) degrees per joint: the twist about its bone axis and the swing's rotation vector.
+
+    Right-side joints are mirrored first, (x, y, z) → (x, −y, −z), so one table
+    of limits serves both sides. The pelvis row is left zero.
+    """
+    aa = pose.reshape(-1, NUM_JOINTS, 3).copy()
+    right = np.array([n.startswith("right_") for n in SMPL_JOINT_NAMES])
+    aa[:, right, 1:] *= -1.0
+    q = axis_angle_to_quaternion(aa)
+    R = axis_angle_to_matrix(aa)
+    out = np.zeros_like(aa)
+    for j in range(1, NUM_JOINTS):
+        k = joint_limit(SMPL_JOINT_NAMES[j]).twist_axis
+        # The twist is q projected onto its bone axis; the swing is what remains, R·R_twistᵀ.
+        twist = 2.0 * np.arctan2(q[:, j, 1 + k], q[:, j, 0])
+        twist = (twist + np.pi) % (2 * np.pi) - np.pi
+        twist_vec = np.zeros((len(q), 3))
+        twist_vec[:, k] = twist
+        swing = matrix_to_axis_angle(R[:, j] @ np.swapaxes(axis_angle_to_matrix(twist_vec), -1, -2))
+        swing[:, k] = twist
+        out[:, j] = np.rad2deg(swing)
+    return out
+
+
+def _joint_limits(pose: np.ndarray, cfg: PlausibilityConfig) -> dict:
+    angles = swing_twist_degrees(pose)
+    violations = []
+    for j in range(1, NUM_JOINTS):
+        lim = joint_limit(SMPL_JOINT_NAMES[j])
+        lo = np.asarray(lim.lo) - cfg.joint_limit_margin
+        hi = np.asarray(lim.hi) + cfg.joint_limit_margin
+        excess = np.maximum(lo - angles[:, j], angles[:, j] - hi).clip(min=0.0)  # (T, 3)
+        for axis in range(3):
+            bad = excess[:, axis] > 0
+            if bad.any():
+                t = int(np.argmax(excess[:, axis]))
+                violations.append({"joint": SMPL_JOINT_NAMES[j], "axis": AXES[axis],
+                                   "kind": "twist" if axis == lim.twist_axis else "swing",
+                                   "worst_deg": float(angles[t, j, axis]), "excess_deg": float(excess[t, axis]),
+                                   "range_deg": [float(lim.lo[axis]), float(lim.hi[axis])],
+                                   "frames": int(bad.sum()), "worst_frame": t})
+    violations.sort(key=lambda v: -v["excess_deg"])
+    return {"passed": not violations, "violations": violations}
+
+
+def plausibility_report(body, clip, config: PlausibilityConfig | None = None,
+                        humanoid: Humanoid | None = None) -> dict:
+    """Check a clip (MotionClip or mapping with pose, trans, fps[, betas]) on `body`."""
+    cfg = config or PlausibilityConfig()
+    clip = as_clip(clip)
+    if humanoid is None:
+        humanoid = build_humanoid(body, clip.betas, cfg.capsule_radius_percentile)
+    owner = np.argmax(body.data.weights, axis=1)
+    feet = {side: np.flatnonzero(np.isin(owner, js)) for side, js in FOOT_JOINTS.items()}
+    lowest, paths = [], {side: [] for side in feet}
+    for verts in posed_vertices(body, clip):
+        lowest.append(verts[..., 1].min(axis=1))
+        for side, idx in feet.items():
+            paths[side].append(verts[:, idx])
+    checks = {
+        "ground_penetration": _ground(np.concatenate(lowest), cfg),
+        "foot_skating": _skating({s: np.concatenate(p) for s, p in paths.items()}, clip.fps, cfg),
+        "self_penetration": _self_penetration(humanoid, clip_qpos(humanoid, clip.pose, clip.trans), cfg),
+        "joint_limits": _joint_limits(clip.pose, cfg),
+    }
+    return {"clip": clip.source or clip.kind or "clip", "frames": clip.num_frames, "fps": clip.fps,
+            "passed": all(c["passed"] for c in checks.values()), **checks, "config": to_dict(cfg)}

@@ -1,0 +1,179 @@
+"""Plausibility report: each check fires on the glitch it exists for, and a neutral clip passes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from lidarcap.config import ConfigError, from_dict
+from motions.body import load_body_model
+from motions.clips import MotionClip
+from motions.mjcf import build_humanoid
+from motions.plausibility import PlausibilityConfig, plausibility_report, swing_twist_degrees
+from tests.tube_body import tube_model
+
+FPS = 30.0
+J = {"left_hip": 1, "right_hip": 2, "left_knee": 4, "spine3": 9, "left_shoulder": 16, "right_shoulder": 17,
+     "left_elbow": 18, "right_elbow": 19}
+
+
+@pytest.fixture(scope="module")
+def body(tmp_path_factory):
+    path = tmp_path_factory.mktemp("tube") / "tube.npz"
+    np.savez(path, **tube_model())
+    return load_body_model(path)
+
+
+@pytest.fixture(scope="module")
+def humanoid(body):
+    return build_humanoid(body)
+
+
+def set_joint(pose: np.ndarray, joint: str, rotvec) -> None:
+    j = J[joint]
+    pose[:, 3 * j:3 * j + 3] = rotvec
+
+
+def standing(body, T: int = 45) -> MotionClip:
+    """Arms down, a gentle sway of the trunk, feet flat on the ground."""
+    t = np.arange(T) / FPS
+    pose = np.zeros((T, 72))
+    set_joint(pose, "left_shoulder", [0.0, 0.0, -np.deg2rad(75)])
+    set_joint(pose, "right_shoulder", [0.0, 0.0, np.deg2rad(75)])
+    pose[:, 9] = 0.05 * np.sin(2 * np.pi * 0.5 * t)[:]  # spine1 about X
+    return MotionClip(pose, np.zeros((T, 3)), FPS, kind="standing").ground(body)
+
+
+def check(body, humanoid, clip):
+    report = plausibility_report(body, clip, humanoid=humanoid)
+    json.dumps(report)  # the report is JSON-ready as it is
+    return report
+
+
+def test_neutral_standing_passes(body, humanoid):
+    r = check(body, humanoid, standing(body))
+    assert r["passed"], r
+    assert abs(r["ground_penetration"]["min_height_m"]) < 1e-9
+    assert r["foot_skating"]["contact_frames"] > 0 and r["foot_skating"]["max_speed_m_s"] < 1e-9
+
+
+def test_sunk_clip_reports_ground_penetration(body, humanoid):
+    clip = standing(body)
+    sunk = clip.replace(trans=clip.trans - [0.0, 0.10, 0.0])
+    r = check(body, humanoid, sunk)
+    g = r["ground_penetration"]
+    assert not g["passed"] and not r["passed"]
+    assert g["min_height_m"] == pytest.approx(-0.10, abs=1e-9)
+    assert g["frames_below"] == clip.num_frames
+    assert r["foot_skating"]["passed"] and r["self_penetration"]["passed"] and r["joint_limits"]["passed"]
+
+
+def test_sliding_stance_foot_reports_skating(body, humanoid):
+    clip = standing(body)
+    pose = clip.pose.copy()
+    # Left leg lifted (hip flexed, knee bent): the right foot alone stands, and the body glides.
+    set_joint(pose, "left_hip", [-np.deg2rad(40), 0.0, 0.0])
+    set_joint(pose, "left_knee", [np.deg2rad(80), 0.0, 0.0])
+    t = np.arange(clip.num_frames) / FPS
+    lifted = MotionClip(pose, clip.trans, FPS).ground(body)
+    still = check(body, humanoid, lifted)
+    assert still["passed"], still
+
+    trans = lifted.trans + np.stack([1.0 * t, 0 * t, 0 * t], -1)  # 1 m/s sideways
+    r = check(body, humanoid, lifted.replace(trans=trans))
+    s = r["foot_skating"]
+    assert not s["passed"] and not r["passed"]
+    assert s["median_speed_m_s"] == pytest.approx(1.0, abs=1e-6)
+    assert s["worst"]["foot"] == "right"
+    assert s["skating_fraction"] == 1.0
+
+
+def segment_distance(p0, p1, q0, q1, n: int = 2001) -> float:
+    """Closest distance between two segments, by brute force over both parameters."""
+    s = np.linspace(0, 1, n)[:, None]
+    a = p0 + s * (p1 - p0)
+    best = np.inf
+    for b in q0 + s * (q1 - q0):
+        best = min(best, np.min(np.linalg.norm(a - b, axis=1)))
+    return best
+
+
+def world_capsule(body, humanoid, pose, trans, name):
+    j = body.joint_names.index(name)
+    out = body.forward(pose, trans=trans)
+    R = np.eye(3)
+    chain = []
+    k = j
+    while k >= 0:
+        chain.append(k)
+        k = body.parents[k]
+    for k in reversed(chain):
+        R = R @ Rotation.from_rotvec(pose[3 * k:3 * k + 3]).as_matrix()
+    cap = humanoid.capsules[j]
+    return out.joints[0, j] + R @ cap.start, out.joints[0, j] + R @ cap.end, cap.radius
+
+
+def test_arm_through_torso_reports_self_penetration(body, humanoid):
+    clip = standing(body)
+    T = clip.num_frames
+    pose = clip.pose.copy()
+    # Swing the hanging left arm on down and inwards, through the chest and belly.
+    z = -np.deg2rad(np.linspace(75, 160, T))
+    set_joint(pose, "left_shoulder", np.stack([0 * z, 0 * z, z], -1))
+    r = check(body, humanoid, clip.replace(pose=pose))
+    sp = r["self_penetration"]
+    assert not sp["passed"] and not r["passed"]
+    a, b = sp["worst_pair"].split("|")
+    assert a in ("pelvis", "spine1", "spine2", "spine3") and b in ("left_shoulder", "left_elbow"), sp
+    assert sp["frames"] < T  # it starts hanging freely at the side
+    # MuJoCo's depth equals r1 + r2 − (axis distance), computed here from the fitted capsules.
+    t = sp["worst_frame"]
+    p0, p1, ra = world_capsule(body, humanoid, pose[t], clip.trans[t], a)
+    q0, q1, rb = world_capsule(body, humanoid, pose[t], clip.trans[t], b)
+    assert sp["max_depth_m"] == pytest.approx(ra + rb - segment_distance(p0, p1, q0, q1), abs=1e-3)
+    assert sp["max_depth_m"] > 0.05
+
+
+def test_backward_knee_reports_joint_limit(body, humanoid):
+    clip = standing(body)
+    pose = clip.pose.copy()
+    set_joint(pose, "left_knee", [-np.pi / 2, 0.0, 0.0])  # shin folded forward: 90° hyperextension
+    r = check(body, humanoid, clip.replace(pose=pose).ground(body))
+    jl = r["joint_limits"]
+    assert not jl["passed"] and not r["passed"]
+    worst = jl["violations"][0]
+    assert (worst["joint"], worst["axis"]) == ("left_knee", "x")
+    assert worst["worst_deg"] == pytest.approx(-90.0, abs=1e-6)
+    assert worst["excess_deg"] == pytest.approx(90.0 + worst["range_deg"][0] - 15.0, abs=1e-6)
+    assert worst["frames"] == clip.num_frames
+    # The same bend forwards is a normal knee flexion.
+    pose[:, 3 * J["left_knee"]] = np.pi / 2
+    assert check(body, humanoid, clip.replace(pose=pose))["joint_limits"]["passed"]
+
+
+def test_swing_twist_decomposition():
+    rng = np.random.default_rng(1)
+    twist = rng.uniform(-1.2, 1.2, 20)
+    swing = rng.uniform(-0.8, 0.8, (20, 2))
+    pose = np.zeros((20, 72))
+    # Left elbow (bone axis X): twist about X first, then the swing about Y and Z.
+    sw = np.stack([0 * twist, swing[:, 0], swing[:, 1]], -1)
+    R = Rotation.from_rotvec(sw) * Rotation.from_rotvec(np.stack([twist, 0 * twist, 0 * twist], -1))
+    pose[:, 3 * J["left_elbow"]:3 * J["left_elbow"] + 3] = R.as_rotvec()
+    # The right elbow carries the mirror image of the same rotation.
+    pose[:, 3 * J["right_elbow"]:3 * J["right_elbow"] + 3] = R.as_rotvec() * [1.0, -1.0, -1.0]
+    angles = swing_twist_degrees(pose)
+    expected = np.rad2deg(np.stack([twist, swing[:, 0], swing[:, 1]], -1))
+    np.testing.assert_allclose(angles[:, J["left_elbow"]], expected, atol=1e-9)
+    np.testing.assert_allclose(angles[:, J["right_elbow"]], expected, atol=1e-9)
+
+
+def test_config_validation():
+    assert from_dict(PlausibilityConfig, {"skate_speed": 0.5}).skate_speed == 0.5
+    with pytest.raises(ConfigError, match="skate_speed"):
+        from_dict(PlausibilityConfig, {"skate_speed": -1.0})
+    with pytest.raises(ConfigError, match="unknown"):
+        from_dict(PlausibilityConfig, {"skate": 1.0})
