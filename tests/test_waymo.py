@@ -162,7 +162,12 @@ def test_round_trip_with_the_reference_top_calibration():
 # ---------------------------------------------------------------- a segment on disk
 
 def _list(rows, t):
-    return pa.array([None if r is None else list(r) for r in rows], type=pa.list_(t))
+    """list<t> column; None rows are nulls."""
+    lengths = [0 if r is None else len(r) for r in rows]
+    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32))
+    values = pa.array(np.concatenate([np.asarray(r) for r in rows if r is not None]), type=t)
+    mask = pa.array([r is None for r in rows])
+    return pa.ListArray.from_arrays(offsets, values, type=pa.list_(t), mask=mask)
 
 
 def _fixed(rows, t, n):

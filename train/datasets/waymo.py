@@ -185,13 +185,18 @@ def _lists(column) -> list[np.ndarray]:
     """A list or fixed-size-list column as one numpy array per row (null → empty)."""
     import pyarrow as pa
     arr = column.combine_chunks() if hasattr(column, "combine_chunks") else column
-    if arr.null_count:
-        return [np.asarray(v if v is not None else []) for v in arr.to_pylist()]
+    empty = np.zeros(0)
+    valid = (np.ones(len(arr), bool) if not arr.null_count
+             else ~arr.is_null().to_numpy(zero_copy_only=False))
     if pa.types.is_fixed_size_list(arr.type):
-        return list(arr.flatten().to_numpy(zero_copy_only=False).reshape(len(arr), arr.type.list_size))
+        n = arr.type.list_size
+        # `.values` ignores the array's slice offset; cut this array's rows out of it.
+        flat = arr.values.to_numpy(zero_copy_only=False)[arr.offset * n:(arr.offset + len(arr)) * n]
+        rows = flat.reshape(len(arr), n)
+        return [rows[i] if valid[i] else empty for i in range(len(arr))]
     off = arr.offsets.to_numpy()
     flat = arr.values.to_numpy(zero_copy_only=False)
-    return [flat[off[i]:off[i + 1]] for i in range(len(arr))]
+    return [flat[off[i]:off[i + 1]] if valid[i] else empty for i in range(len(arr))]
 
 
 def _column(table, name: str) -> np.ndarray:
@@ -357,8 +362,23 @@ class WaymoV2(Reader):
         if compensate and not (component("lidar_pose").is_file() and component("vehicle_pose").is_file()):
             self.summary.note(f"{segment}: no lidar_pose/vehicle_pose; TOP points not motion-compensated")
             compensate = False
-        frame_poses = self._frame_poses(component("vehicle_pose")) if compensate else {}
 
+        all_ts = self._cut_crops(component, calib, by_ts, compensate)
+        top = calib.get(TOP)
+        origin = top.extrinsic[:3, 3].copy() if top is not None else np.zeros(3)
+        if top is None:
+            self.summary.note(f"{segment}: no TOP calibration; sensor frame = vehicle frame")
+        hkp = self._keypoints(component("lidar_hkp")) if component("lidar_hkp").is_file() else {}
+        if not hkp:
+            self.summary.note(f"{segment}: no lidar_hkp keypoints")
+        frame_index = {t: k for k, t in enumerate(all_ts)}
+        yield from self._tracks(segment, boxes, origin, hkp, frame_index)
+
+    def _cut_crops(self, component, calib: dict[int, _Laser], by_ts: dict[int, list[_Box]],
+                   compensate: bool) -> list[int]:
+        """Convert the wanted range images batch by batch and add their in-box points to
+        the boxes; returns the segment's frame timestamps."""
+        frame_poses = self._frame_poses(component("vehicle_pose")) if compensate else {}
         lidar_path = component("lidar")
         ret_cols = [c for r in self.returns for c in lidar_columns(r)]
         pf = _open(lidar_path, [TS, LASER] + ret_cols)
@@ -383,7 +403,7 @@ class WaymoV2(Reader):
                     pose, frame = pixel_poses.get(ts), frame_poses.get(ts)
                     if pose is None or frame is None:
                         self.summary.warn("TOP scan without range image pose or vehicle pose, "
-                                          "used uncompensated", f"{segment}/{ts}")
+                                          "used uncompensated", f"{lidar_path.stem}/{ts}")
                         pose = frame = None
                 for r in self.returns:
                     img = _range_image(images[r][0][i], images[r][1][i], f"{lidar_path}: return {r}")
@@ -394,16 +414,7 @@ class WaymoV2(Reader):
                     for b in by_ts[ts]:
                         b.pieces.append(pts[in_box_mask(pts, b.center, b.size, b.heading,
                                                         self.crop.margin, self.crop.ground_eps)])
-
-        top = calib.get(TOP)
-        origin = top.extrinsic[:3, 3].copy() if top is not None else np.zeros(3)
-        if top is None:
-            self.summary.note(f"{segment}: no TOP calibration; sensor frame = vehicle frame")
-        hkp = self._keypoints(component("lidar_hkp")) if component("lidar_hkp").is_file() else {}
-        if not hkp:
-            self.summary.note(f"{segment}: no lidar_hkp keypoints")
-        frame_index = {t: k for k, t in enumerate(all_ts)}
-        yield from self._tracks(segment, boxes, origin, hkp, frame_index)
+        return all_ts
 
     def _tracks(self, segment: str, boxes: list[_Box], origin: np.ndarray,
                 hkp: dict, frame_index: dict[int, int]) -> Iterator[CropSequence]:
