@@ -17,6 +17,7 @@ from lidarcap.errors import InputError
 # Modules that add verbs, in the order they appear in `--help`.
 VERB_MODULES = (
     "motions.body_cli",
+    "motions.mujoco_cli",
     "train.datasets.cli",
 )
 

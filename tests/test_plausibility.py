@@ -177,3 +177,25 @@ def test_config_validation():
         from_dict(PlausibilityConfig, {"skate_speed": -1.0})
     with pytest.raises(ConfigError, match="unknown"):
         from_dict(PlausibilityConfig, {"skate": 1.0})
+
+
+def test_cli_check_writes_report_and_imu(body, tmp_path, capsys):
+    from lidarcap.cli import main
+    body_path = tmp_path / "tube.npz"
+    np.savez(body_path, **tube_model())
+    clip_path = standing(body).save(tmp_path / "stand.npz")
+    out, imu = tmp_path / "report.json", tmp_path / "imu.npz"
+    code = main(["motions", "check", str(clip_path), "--body", str(body_path), "--out", str(out), "--imu", str(imu)])
+    assert code == 0, capsys.readouterr()
+    assert "verdict: PASS" in capsys.readouterr().out
+    assert json.loads(out.read_text())["passed"] is True
+    with np.load(imu) as z:
+        assert z["acc"].shape == (45, 17, 3) and list(z["names"])[0] == "head"
+
+    sunk = standing(body)
+    sunk = sunk.replace(trans=sunk.trans - [0.0, 0.1, 0.0]).save(tmp_path / "sunk.npz")
+    assert main(["motions", "check", str(sunk), "--body", str(body_path)]) == 1
+    assert "ground penetration  FAIL" in capsys.readouterr().out
+
+    assert main(["motions", "check", "no-such-kind", "--body", str(body_path)]) == 2
+    assert "no-such-kind" in capsys.readouterr().err
