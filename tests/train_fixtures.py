@@ -86,3 +86,10 @@ def write_synthetic_split(path: Path, body: BodyModel, n_seq: int, seed: int,
 
 def rotz(angle: float) -> np.ndarray:
     return axis_angle_to_matrix(np.array([0.0, 0.0, angle]))
+
+
+def tiny_model_config():
+    """A LiDARCap small enough for unit tests on two cores (32 points, narrow layers)."""
+    from train.model import LiDARCapConfig
+
+    return LiDARCapConfig()

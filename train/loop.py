@@ -1,0 +1,554 @@
+"""Training, fine-tuning and prediction loops.
+
+One process or many under `torchrun` (DDP: gloo on CPU, nccl on CUDA; rank 0 alone
+writes files). Checkpoints are written atomically at the end of every `save_every`
+epochs and hold everything a resumed run needs to continue exactly: model,
+optimiser, scheduler, loss scaler, epoch, history and every rank's RNG state. The
+data order and augmentation are functions of (seed, epoch), so they need no state.
+
+Files in `checkpoint_dir`: `last.pt`, `best.pt` (best validation loss or MPJPE, or
+training loss without validation data), `log.csv`, `config.yaml`, and TensorBoard
+events under `tb/` when asked for and installed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import dataclasses
+import io
+import math
+import os
+import random
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+import torch
+import yaml
+from torch import nn
+
+from lidarcap.atomic import atomic_path, write_text
+from lidarcap.config import from_dict, to_dict
+from lidarcap.errors import InputError
+from train.config import RESUMABLE_CHANGES, TrainConfig
+from train.data import WindowDataset
+
+CHECKPOINT_FORMAT = "lidarcap-synth/train-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss (or a parameter) became NaN or inf; the last good checkpoint is kept."""
+
+
+# ---------------------------------------------------------------------------
+# Process set-up
+
+
+@dataclasses.dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def active(self) -> bool:
+        return self.world > 1
+
+
+def dist_from_env() -> DistInfo:
+    """Rank and world size as set by torchrun (one process when unset)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return DistInfo(int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0")))
+
+
+def resolve_device(name: str, dist: DistInfo = DistInfo()) -> torch.device:
+    if name == "cuda" or (name == "auto" and torch.cuda.is_available()):
+        if not torch.cuda.is_available():
+            raise InputError("device: 'cuda' requested but no CUDA device is available; use 'auto' or 'cpu'")
+        return torch.device("cuda", dist.local_rank % torch.cuda.device_count())
+    return torch.device("cpu")
+
+
+def tune_glibc_malloc() -> bool:
+    """Keep freed memory in the heap (no trim, no mmap): large activations are then
+    reused instead of page-faulted in on every step. Same effect as the environment
+    variables MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1e11, but set at run time."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4
+    return bool(libc.mallopt(m_mmap_max, 0)) and bool(libc.mallopt(m_trim_threshold, 1 << 40))
+
+
+def autocast(device: torch.device, enabled: bool):
+    if not enabled:
+        return contextlib.nullcontext()
+    dtype = torch.float16 if device.type == "cuda" else torch.bfloat16
+    return torch.autocast(device.type, dtype=dtype)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def _rng_state() -> dict[str, Any]:
+    state = {"torch": torch.get_rng_state(), "python": random.getstate(), "numpy": np.random.get_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+# ---------------------------------------------------------------------------
+# Model, loss and checkpoints
+
+
+def build_model(cfg: TrainConfig) -> nn.Module:
+    from motions.body import load_body_model
+    from train.model import LiDARCap
+
+    return LiDARCap(cfg.model, load_body_model(cfg.body).torch_module())
+
+
+def compute_loss(cfg: TrainConfig, out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]):
+    from train.losses import lidarcap_loss
+
+    return lidarcap_loss(cfg.loss, out, batch)
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buf.getvalue())
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint written by `save_checkpoint` (InputError for anything else)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for a corrupt or foreign file
+        raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise InputError(f"{path}: not a lidarcap-synth training checkpoint")
+    if ckpt.get("version") != CHECKPOINT_VERSION:
+        raise InputError(f"{path}: checkpoint version {ckpt.get('version')}, expected {CHECKPOINT_VERSION}")
+    return ckpt
+
+
+def config_from_checkpoint(ckpt: dict[str, Any], source: str = "checkpoint") -> TrainConfig:
+    return from_dict(TrainConfig, ckpt["config"], source=source)
+
+
+def model_from_checkpoint(path: str | Path, body: str | None = None) -> tuple[nn.Module, TrainConfig]:
+    """The model of a checkpoint with its weights, in eval mode on CPU."""
+    ckpt = load_checkpoint(path)
+    cfg = config_from_checkpoint(ckpt, str(path))
+    if body is not None:
+        cfg = dataclasses.replace(cfg, body=body)
+    model = build_model(cfg)
+    _load_weights(model, ckpt["model"], path)
+    return model.eval(), cfg
+
+
+def _load_weights(model: nn.Module, state: dict[str, torch.Tensor], path: str | Path) -> None:
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise InputError(f"{path}: the weights do not fit this model configuration or body model ({exc})") \
+            from None
+
+
+def _config_changes(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    keys = sorted(set(old) | set(new))
+    out = []
+    for k in keys:
+        name = f"{prefix}{k}"
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _config_changes(a, b, name + ".")
+        elif a != b:
+            out.append(name)
+    return out
+
+
+def unwrap(model: nn.Module) -> nn.Module:
+    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+
+
+def freeze_encoder(model: nn.Module) -> list[str]:
+    """Stop gradients into the point encoder; returns the frozen parameter names."""
+    encoder = getattr(unwrap(model), "encoder", None)
+    if not isinstance(encoder, nn.Module):
+        raise InputError("finetune --freeze-encoder: this model has no 'encoder' submodule")
+    names = []
+    for name, p in encoder.named_parameters():
+        p.requires_grad_(False)
+        names.append(f"encoder.{name}")
+    return names
+
+
+# ---------------------------------------------------------------------------
+# Metrics used during training (the full protocol lives in train.metrics / evaluate)
+
+
+def root_aligned_mpjpe_sum(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> tuple[float, int]:
+    """Sum over valid frames of the mean root-aligned joint error (m) and the frame count."""
+    p = pred - pred[..., :1, :]
+    g = gt - gt[..., :1, :]
+    err = (p - g).norm(dim=-1).mean(-1)[valid]
+    return float(err.sum()), int(err.numel())
+
+
+# ---------------------------------------------------------------------------
+# Logging
+
+
+class RunLog:
+    """The CSV log (rewritten atomically from the history each epoch) and TensorBoard."""
+
+    def __init__(self, directory: Path, log_format: str, enabled: bool):
+        self.path = directory / "log.csv"
+        self.enabled = enabled
+        self.tb = None
+        if enabled and log_format == "tensorboard":
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:
+                print("lidarcap train: tensorboard is not installed; logging to CSV only", file=sys.stderr)
+            else:
+                self.tb = SummaryWriter(str(directory / "tb"))
+
+    def write(self, history: list[dict[str, float]]) -> None:
+        if not self.enabled or not history:
+            return
+        cols = list(dict.fromkeys(k for row in history for k in row))
+        lines = [",".join(cols)]
+        for row in history:
+            lines.append(",".join("" if row.get(c) is None else f"{row[c]:.8g}" for c in cols))
+        write_text(self.path, "\n".join(lines) + "\n")
+        if self.tb is not None:
+            row = history[-1]
+            for k, v in row.items():
+                if k != "epoch" and v is not None:
+                    self.tb.add_scalar(k, v, int(row["epoch"]))
+            self.tb.flush()
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+
+
+# ---------------------------------------------------------------------------
+# The loop
+
+
+@dataclasses.dataclass
+class TrainResult:
+    epochs_done: int
+    history: list[dict[str, float]]
+    best: dict[str, float] | None
+    checkpoint_dir: Path
+    model: nn.Module   # the trained model (unwrapped from DDP)
+
+
+ModelFactory = Callable[[TrainConfig], nn.Module]
+LossFn = Callable[[TrainConfig, dict, dict], tuple[torch.Tensor, dict[str, torch.Tensor]]]
+
+
+def _loader(ds: WindowDataset, batch: int, dist: DistInfo, shuffle: bool, seed: int, workers: int,
+            device: torch.device) -> tuple[torch.utils.data.DataLoader, torch.utils.data.Sampler]:
+    # A DistributedSampler even for one process: rank r takes every world-th index
+    # of one (seed, epoch) permutation, so the ranks' batches together are exactly
+    # the single-process global batch.
+    sampler = torch.utils.data.DistributedSampler(ds, num_replicas=dist.world, rank=dist.rank,
+                                                  shuffle=shuffle, seed=seed, drop_last=False)
+    loader = torch.utils.data.DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers,
+                                         pin_memory=device.type == "cuda")
+    return loader, sampler
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _all_sum(values: list[float], dist: DistInfo, device: torch.device) -> list[float]:
+    if not dist.active:
+        return values
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    torch.distributed.all_reduce(t)
+    return t.tolist()
+
+
+@torch.no_grad()
+def evaluate_loss(model: nn.Module, loader, cfg: TrainConfig, device: torch.device,
+                  loss_fn: LossFn) -> dict[str, float]:
+    """Mean loss (and parts) per window and root-aligned MPJPE (mm) over a loader."""
+    model.eval()
+    sums: dict[str, float] = {}
+    n_windows = 0
+    err_sum, n_frames = 0.0, 0
+    for batch in loader:
+        batch = _to(batch, device)
+        with autocast(device, cfg.amp):
+            out = model(batch["points"])
+        out = {k: v.float() for k, v in out.items()}
+        total, parts = loss_fn(cfg, out, batch)
+        b = batch["points"].shape[0]
+        for k, v in {"loss": total, **parts}.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * b
+        n_windows += b
+        e, n = root_aligned_mpjpe_sum(out["joints"], batch["joints"], batch["valid"])
+        err_sum += e
+        n_frames += n
+    res = {k: v / max(1, n_windows) for k, v in sums.items()}
+    res["mpjpe_mm"] = 1000.0 * err_sum / max(1, n_frames)
+    return res
+
+
+def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | None = None,
+          freeze: bool = False, model_factory: ModelFactory = build_model,
+          loss_fn: LossFn = compute_loss, dist: DistInfo | None = None) -> TrainResult:
+    """Train (or fine-tune from `init_from`) according to `cfg`.
+
+    Under torchrun the process group must be initialised by the caller (see
+    `run_distributed`), or `dist` left None to use the environment.
+    """
+    if dist is None:
+        dist = dist_from_env() if torch.distributed.is_initialized() else DistInfo()
+    device = resolve_device(cfg.device, dist)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    elif dist.active:
+        # Processes sharing one machine's cores: split them instead of oversubscribing.
+        local = int(os.environ.get("LOCAL_WORLD_SIZE", dist.world))
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // local))
+    if cfg.tune_malloc:
+        tune_glibc_malloc()
+    out_dir = Path(cfg.checkpoint_dir)
+    last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
+
+    start = None
+    if resume and last_path.is_file():
+        start = load_checkpoint(last_path)
+        changed = [k for k in _config_changes(start["config"], to_dict(cfg)) if k not in RESUMABLE_CHANGES]
+        if changed:
+            raise InputError(f"{last_path}: cannot resume with a changed configuration ({', '.join(changed)}); "
+                             f"only {', '.join(RESUMABLE_CHANGES)} may change")
+    elif last_path.is_file() and not resume:
+        raise InputError(f"{out_dir}: already holds a checkpoint (last.pt); pass --resume to continue it "
+                         f"or choose another checkpoint_dir")
+    elif resume and dist.main:
+        print(f"lidarcap: no checkpoint in {out_dir} yet; starting from epoch 0", file=sys.stderr)
+    if start is not None and bool(start["frozen"]) != freeze:
+        raise InputError(f"{last_path}: the run was started {'with' if start['frozen'] else 'without'} "
+                         f"--freeze-encoder; resume it the same way")
+
+    source = None
+    if init_from is not None:
+        source = load_checkpoint(init_from)
+        src_cfg = config_from_checkpoint(source, str(init_from))
+        if to_dict(src_cfg.model) != to_dict(cfg.model) or src_cfg.body != cfg.body:
+            if dist.main:
+                print(f"lidarcap finetune: using the model and body settings of {init_from}", file=sys.stderr)
+            cfg = dataclasses.replace(cfg, model=src_cfg.model, body=src_cfg.body)
+
+    seed_everything(cfg.seed)
+    model = model_factory(cfg)
+    if source is not None:
+        _load_weights(model, source["model"], init_from)
+    frozen = freeze_encoder(model) if freeze else []
+    model.to(device)
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, mode="min", factor=cfg.optim.plateau_factor, patience=cfg.optim.plateau_patience,
+        threshold=cfg.optim.plateau_threshold, threshold_mode="rel", min_lr=cfg.optim.min_lr)
+    scaler = torch.amp.GradScaler("cuda", enabled=cfg.amp and device.type == "cuda")
+
+    epoch0, history, best = 0, [], None
+    if start is not None:
+        model.load_state_dict(start["model"])
+        optimizer.load_state_dict(start["optimizer"])
+        scheduler.load_state_dict(start["scheduler"])
+        scaler.load_state_dict(start["scaler"])
+        epoch0, history, best = start["epoch"], start["history"], start["best"]
+    # Each rank draws its own dropout masks; a resumed run restores them exactly.
+    rng_states = start["rng"] if start is not None else None
+    if rng_states is not None and len(rng_states) == dist.world:
+        _set_rng_state(rng_states[dist.rank])
+    else:
+        if rng_states is not None and dist.main:
+            print("lidarcap: resuming with a different number of processes; dropout draws will differ",
+                  file=sys.stderr)
+        seed_everything(cfg.seed + 1000003 * dist.rank)
+
+    if dist.active:
+        model = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    train_ds = WindowDataset(cfg.data.train, cfg.data, seed=cfg.seed, train=True)
+    train_loader, train_sampler = _loader(train_ds, cfg.batch_size, dist, True, cfg.seed,
+                                          cfg.data.num_workers, device)
+    val_loader = None
+    if cfg.data.val and dist.main:
+        val_ds = WindowDataset(cfg.data.val, cfg.data, seed=cfg.seed, train=False)
+        val_loader, _ = _loader(val_ds, cfg.eval_batch_size, DistInfo(), False, cfg.seed,
+                                cfg.data.num_workers, device)
+
+    log = RunLog(out_dir, cfg.log_format, dist.main)
+    if dist.main:
+        write_text(out_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    from tqdm import tqdm
+
+    try:
+        for epoch in range(epoch0, cfg.epochs):
+            t0 = time.perf_counter()
+            train_ds.set_epoch(epoch)
+            train_sampler.set_epoch(epoch)
+            model.train()
+            if frozen:
+                unwrap(model).encoder.eval()  # frozen BatchNorm statistics too
+            sums: dict[str, float] = {}
+            n_windows = 0
+            bar = tqdm(train_loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch",
+                       disable=not (dist.main and cfg.progress), leave=False, dynamic_ncols=True)
+            for step, batch in enumerate(bar):
+                batch = _to(batch, device)
+                with autocast(device, cfg.amp):
+                    out = model(batch["points"])
+                out = {k: v.float() for k, v in out.items()}
+                total, parts = loss_fn(cfg, out, batch)
+                b = batch["points"].shape[0]
+                values = [float(total.detach()) * b] + [float(v.detach()) * b for v in parts.values()] + [b]
+                reduced = _all_sum(values, dist, device)
+                if not all(math.isfinite(v) for v in reduced):
+                    raise TrainingDiverged(_diverged_message(epoch, step, total, parts, last_path))
+                optimizer.zero_grad(set_to_none=True)
+                scaler.scale(total).backward()
+                if cfg.optim.grad_clip > 0:
+                    scaler.unscale_(optimizer)
+                    nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
+                scaler.step(optimizer)
+                scaler.update()
+                for k, v in zip(["loss", *parts], reduced[:-1]):
+                    sums[k] = sums.get(k, 0.0) + v
+                n_windows += int(reduced[-1])
+                bar.set_postfix(loss=f"{reduced[0] / reduced[-1]:.4g}")
+            bar.close()
+            row: dict[str, float] = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"]}
+            row.update({f"train_{k}": v / n_windows for k, v in sums.items()})
+            row["train_windows"] = n_windows
+            # Stepped on the training loss, as the official code does.
+            scheduler.step(row["train_loss"])
+            if not all(torch.isfinite(p).all() for p in model.parameters()):
+                raise TrainingDiverged(_diverged_message(epoch, None, None, {}, last_path))
+            if val_loader is not None:
+                val = evaluate_loss(unwrap(model), val_loader, cfg, device, loss_fn)
+                row.update({f"val_{k}": v for k, v in val.items()})
+            row["seconds"] = time.perf_counter() - t0
+            history.append(row)
+            key = {"val_loss": "val_loss", "val_mpjpe": "val_mpjpe_mm"}[cfg.best_on] \
+                if cfg.data.val else "train_loss"
+            improved = dist.main and (best is None or row[key] < best["value"])
+            if improved:
+                best = {"metric": key, "value": row[key], "epoch": epoch + 1}
+            rng = _gather_rng(dist)
+            if dist.main:
+                log.write(history)
+                if (epoch + 1) % cfg.save_every == 0 or epoch + 1 == cfg.epochs or improved:
+                    payload = {
+                        "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
+                        "config": to_dict(cfg), "model": unwrap(model).state_dict(),
+                        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+                        "scaler": scaler.state_dict(), "epoch": epoch + 1, "history": history,
+                        "best": best, "rng": rng, "frozen": frozen,
+                        "init_from": None if init_from is None else str(init_from),
+                    }
+                    if (epoch + 1) % cfg.save_every == 0 or epoch + 1 == cfg.epochs:
+                        save_checkpoint(last_path, payload)
+                    if improved:
+                        save_checkpoint(best_path, payload)
+    finally:
+        log.close()
+    return TrainResult(epochs_done=len(history), history=history, best=best, checkpoint_dir=out_dir,
+                       model=unwrap(model))
+
+
+def _gather_rng(dist: DistInfo) -> list[dict[str, Any]]:
+    state = _rng_state()
+    if not dist.active:
+        return [state]
+    states: list[Any] = [None] * dist.world
+    torch.distributed.all_gather_object(states, state)
+    return states
+
+
+def _diverged_message(epoch: int, step: int | None, total, parts: dict, last: Path) -> str:
+    where = f"epoch {epoch + 1}" + ("" if step is None else f", step {step + 1}")
+    what = "a parameter became NaN or inf" if total is None else (
+        f"the loss is {float(total.detach())} ({', '.join(f'{k}={float(v.detach()):.4g}' for k, v in parts.items())})")
+    kept = f"the last good checkpoint {last} is kept" if last.is_file() else "no checkpoint was written yet"
+    return (f"training stopped at {where}: {what}; {kept}. Try a lower optim.lr, optim.grad_clip > 0 "
+            f"or amp: false")
+
+
+# ---------------------------------------------------------------------------
+# Prediction
+
+
+@torch.no_grad()
+def predict(model: nn.Module, ds: WindowDataset, batch_size: int, device: torch.device,
+            amp: bool = False, progress: bool = True) -> Iterator[tuple[dict, dict]]:
+    """Yield (model outputs, batch) on CPU for the windows of `ds` in order."""
+    from tqdm import tqdm
+
+    model.eval().to(device)
+    loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=False)
+    for batch in tqdm(loader, desc="evaluate", unit="batch", disable=not progress, leave=False):
+        with autocast(device, amp):
+            out = model(batch["points"].to(device))
+        yield {k: v.float().cpu() for k, v in out.items()}, batch
+
+
+# ---------------------------------------------------------------------------
+# torchrun entry
+
+
+@contextlib.contextmanager
+def distributed(device_name: str) -> Iterator[DistInfo]:
+    """Initialise the process group from torchrun's environment (no-op for one process)."""
+    info = dist_from_env()
+    if not info.active:
+        yield info
+        return
+    use_cuda = device_name == "cuda" or (device_name == "auto" and torch.cuda.is_available())
+    torch.distributed.init_process_group("nccl" if use_cuda else "gloo", rank=info.rank,
+                                         world_size=info.world)
+    try:
+        yield info
+    finally:
+        torch.distributed.destroy_process_group()
