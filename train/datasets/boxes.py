@@ -33,22 +33,38 @@ def rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def transform_points(points: np.ndarray, R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    """R·p (+ t) for (N, 3) points.
+
+    einsum instead of `points @ R.T`: a (N, 3) × (3, 3) product goes to multi-threaded
+    OpenBLAS, which was measured 10× slower than einsum's own loop on a busy 2-core machine.
+    """
+    out = np.einsum("ij,nj->ni", R, points)
+    return out if t is None else out + t
+
+
 def to_box_frame(points: np.ndarray, center: np.ndarray, yaw: float) -> np.ndarray:
     """p' = Rz(-yaw) (p - c): coordinates along the box's length, width and height axes."""
-    # Row vectors: (p - c) @ Rz(-yaw)^T = (p - c) @ Rz(yaw).
-    return (np.asarray(points, dtype=np.float64)[:, :3] - center) @ rot_z(yaw)
+    return transform_points(np.asarray(points, dtype=np.float64)[:, :3] - center, rot_z(-yaw))
 
 
 def in_box_mask(points: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: float,
                 margin: float = 0.0, ground_eps: float | None = None) -> np.ndarray:
     """Boolean mask of the points inside the box (closed intervals)."""
-    local = to_box_frame(points, center, yaw)
+    points = np.asarray(points)
     half = 0.5 * np.asarray(size, dtype=np.float64)
     bottom = -half[2] + ground_eps if ground_eps is not None else -half[2] - margin
-    return ((np.abs(local[:, 0]) <= half[0] + margin)
-            & (np.abs(local[:, 1]) <= half[1] + margin)
-            & (local[:, 2] <= half[2] + margin)
-            & (local[:, 2] >= bottom))
+    # A cheap pre-selection by the box's bounding circle keeps the rotation to a few points.
+    reach = np.hypot(half[0], half[1]) + margin
+    d = points[:, :3] - center
+    near = np.flatnonzero((np.abs(d[:, 0]) <= reach) & (np.abs(d[:, 1]) <= reach)
+                          & (d[:, 2] <= half[2] + margin) & (d[:, 2] >= bottom))
+    local = to_box_frame(points[near], center, yaw)
+    inside = ((np.abs(local[:, 0]) <= half[0] + margin) & (np.abs(local[:, 1]) <= half[1] + margin)
+              & (local[:, 2] <= half[2] + margin) & (local[:, 2] >= bottom))
+    mask = np.zeros(len(points), bool)
+    mask[near[inside]] = True
+    return mask
 
 
 def crop(points: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: float,

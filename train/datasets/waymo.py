@@ -30,7 +30,7 @@ from typing import Iterator
 import numpy as np
 
 from lidarcap.errors import InputError
-from train.datasets.boxes import CropOptions, horizontal_range, in_box_mask
+from train.datasets.boxes import CropOptions, horizontal_range, in_box_mask, transform_points
 from train.datasets.records import CropSequence, Reader, Summary, contiguous_runs
 
 FRAME_RATE_HZ = 10.0
@@ -88,23 +88,16 @@ def beam_inclinations(values: np.ndarray | None, lo: float, hi: float, height: i
     return lo + (np.arange(height) + 0.5) / height * (hi - lo)
 
 
-def pose_matrices(pose_image: np.ndarray) -> np.ndarray:
-    """(H, W, 6) roll, pitch, yaw, x, y, z → (H, W, 4, 4) with R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
-    roll, pitch, yaw = (pose_image[..., i].astype(np.float64) for i in range(3))
+def apply_pixel_poses(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """R·p + t per point, pose (N, 6) = roll, pitch, yaw, x, y, z; R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
+    roll, pitch, yaw = (pose[:, i].astype(np.float64) for i in range(3))
     cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    T = np.zeros(pose_image.shape[:-1] + (4, 4))
-    T[..., 0, 0] = cy * cp
-    T[..., 0, 1] = cy * sp * sr - sy * cr
-    T[..., 0, 2] = cy * sp * cr + sy * sr
-    T[..., 1, 0] = sy * cp
-    T[..., 1, 1] = sy * sp * sr + cy * cr
-    T[..., 1, 2] = sy * sp * cr - cy * sr
-    T[..., 2, 0] = -sp
-    T[..., 2, 1] = cp * sr
-    T[..., 2, 2] = cp * cr
-    T[..., :3, 3] = pose_image[..., 3:6]
-    T[..., 3, 3] = 1.0
-    return T
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    # Rx(roll) first, then Ry(pitch), then Rz(yaw), written out to avoid (N, 3, 3) temporaries.
+    y1, z1 = cr * y - sr * z, sr * y + cr * z
+    x2, z2 = cp * x + sp * z1, -sp * x + cp * z1
+    x3, y3 = cy * x2 - sy * y1, sy * x2 + cy * y1
+    return np.stack([x3, y3, z2], axis=1) + pose[:, 3:6]
 
 
 def range_image_to_points(range_image: np.ndarray, extrinsic: np.ndarray, inclinations: np.ndarray,
@@ -118,25 +111,23 @@ def range_image_to_points(range_image: np.ndarray, extrinsic: np.ndarray, inclin
     ego-motion compensation). Pixels with range ≤ 0 carry no return and are dropped.
     """
     H, W = range_image.shape[:2]
-    rng = range_image[..., 0].astype(np.float64)
-    incl = np.asarray(inclinations, dtype=np.float64)[::-1]      # row 0 = highest beam
+    rng = range_image[..., 0]
+    rows, cols = np.nonzero(rng > 0)
+    r = rng[rows, cols].astype(np.float64)
+    incl = np.asarray(inclinations, dtype=np.float64)[::-1]          # row 0 = highest beam
     az_corr = np.arctan2(extrinsic[1, 0], extrinsic[0, 0])
     az = (2.0 * (W - np.arange(W) - 0.5) / W - 1.0) * np.pi - az_corr
-    cos_i = np.cos(incl)[:, None]
-    p = np.stack([rng * np.cos(az)[None, :] * cos_i,
-                  rng * np.sin(az)[None, :] * cos_i,
-                  rng * np.sin(incl)[:, None]], axis=-1)
-    p = p @ extrinsic[:3, :3].T + extrinsic[:3, 3]
-    valid = rng > 0
-    p = p[valid]
+    # Trigonometry per row and per column, gathered per pixel.
+    rc = r * np.cos(incl)[rows]
+    p = np.stack([rc * np.cos(az)[cols], rc * np.sin(az)[cols], r * np.sin(incl)[rows]], axis=1)
+    p = transform_points(p, extrinsic[:3, :3], extrinsic[:3, 3])
     if pixel_pose is not None:
         if pixel_pose.shape[:2] != (H, W):
             raise InputError(f"range image pose: shape {pixel_pose.shape} does not match range image {(H, W)}")
-        T = pose_matrices(pixel_pose[valid])
-        p = np.einsum("nij,nj->ni", T[:, :3, :3], p) + T[:, :3, 3]
+        p = apply_pixel_poses(p, pixel_pose[rows, cols])
         if frame_pose is not None:
             inv = np.linalg.inv(frame_pose)
-            p = p @ inv[:3, :3].T + inv[:3, 3]
+            p = transform_points(p, inv[:3, :3], inv[:3, 3])
     return p
 
 
