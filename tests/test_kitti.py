@@ -16,9 +16,10 @@ import pytest
 from lidarcap.errors import InputError
 from train.datasets import reader_class
 from train.datasets.boxes import CropOptions
-from train.datasets.kitti import KittiFilters, KittiObject, KittiTracking, read_calib
+from train.datasets.kitti import KittiFilters, KittiObject, KittiTracking, read_calib, read_tracking_labels
 
 REFERENCE = Path("/work/shared/reference/kitti/object")
+REFERENCE_TRACKING = Path("/work/shared/reference/kitti/tracking")
 STRICT = CropOptions(margin=0.0, ground_eps=None)
 
 
@@ -273,3 +274,15 @@ def test_reference_frames_strict_in_box_counts():
     assert len(seqs["000005"].points[0]) == 70
     np.testing.assert_allclose(seqs["000000"].distance, [8.93], atol=0.005)
     np.testing.assert_allclose(seqs["000005"].center[0], [23.311, 8.522, -0.877], atol=0.001)
+
+
+@pytest.mark.skipif(not REFERENCE_TRACKING.is_dir(), reason="reference KITTI tracking labels not available")
+def test_reference_tracking_labels_and_original_calibration():
+    """formats.md §2: 0012 has 1 pedestrian track (64 rows), 0017 has 9 (782 rows)."""
+    for seq, tracks, rows in (("0012", 1, 64), ("0017", 9, 782)):
+        peds = [l for l in read_tracking_labels(REFERENCE_TRACKING / "label_02" / f"{seq}.txt")
+                if l.type == "Pedestrian"]
+        assert len(peds) == rows and len({l.track_id for l in peds}) == tracks
+    original = read_calib(REFERENCE_TRACKING / "calib_0016_original_tracking_format.txt")
+    assert original.Tr_velo_to_cam[0, 1] == pytest.approx(-0.9999722)
+    assert original.R0_rect[2, 2] == pytest.approx(0.9999556)

@@ -15,7 +15,7 @@ def _optional_float(text: str) -> float | None:
 
 
 def _add_common(p: argparse.ArgumentParser, default_split: str | None, split_help: str) -> None:
-    p.add_argument("--root", required=True, help="dataset root folder (or file, see above)")
+    p.add_argument("--root", required=True, help="dataset root folder (lidarhuman26m: also an official .hdf5 file)")
     p.add_argument("--out", required=True, help="output folder for <name>.hdf5 and <name>.json")
     p.add_argument("--split", default=default_split, help=split_help)
     p.add_argument("--name", default=None, help="output file stem (default <source>_<split>)")

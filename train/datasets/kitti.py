@@ -246,7 +246,7 @@ class _KittiBase(Reader):
             return []
         if not scan_path.is_file():
             for lab in wanted:
-                self.summary.skip("missing velodyne scan", f"{scan_path}:{lab.line}")
+                self.summary.skip("missing velodyne scan", f"{scan_path} (label {item}:{lab.line})")
             return []
         scan = read_velodyne(scan_path)
         out = []
