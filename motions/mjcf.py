@@ -101,8 +101,9 @@ JOINT_LIMITS: dict[str, JointLimit] = {
     "left_hip": JointLimit(1, (-120.0, -45.0, -30.0), (30.0, 45.0, 45.0)),
     # knee: flexion 135, hyperextension 10; tibial rotation 40; varus/valgus allowance 10
     "left_knee": JointLimit(1, (-10.0, -40.0, -10.0), (135.0, 40.0, 10.0)),
-    # ankle: dorsiflexion 20, plantarflexion 50, foot ab/adduction 30, inversion 35, eversion 15
-    "left_ankle": JointLimit(2, (-20.0, -30.0, -35.0), (50.0, 30.0, 15.0)),
+    # ankle: dorsiflexion 35 (weight-bearing, as in a lunge or a landing; 20 unloaded), plantarflexion 50,
+    # foot ab/adduction 30, inversion 35, eversion 15
+    "left_ankle": JointLimit(2, (-35.0, -30.0, -35.0), (50.0, 30.0, 15.0)),
     # toes (MTP): extension 70, flexion 45
     "left_foot": JointLimit(2, (-70.0, -20.0, -20.0), (45.0, 20.0, 20.0)),
     # thoracolumbar spine (flexion 80, extension 25, lateral 35, rotation 45), per SMPL joint
@@ -110,7 +111,7 @@ JOINT_LIMITS: dict[str, JointLimit] = {
     "spine2": JointLimit(1, (-25.0, -25.0, -20.0), (40.0, 25.0, 20.0)),
     "spine3": JointLimit(1, (-25.0, -25.0, -20.0), (40.0, 25.0, 20.0)),
     # cervical spine (flexion 45, extension 45, lateral 45, rotation 80), per SMPL joint
-    "neck": JointLimit(1, (-35.0, -40.0, -25.0), (35.0, 40.0, 25.0)),
+    "neck": JointLimit(1, (-35.0, -50.0, -25.0), (35.0, 50.0, 25.0)),
     "head": JointLimit(1, (-35.0, -50.0, -25.0), (35.0, 50.0, 25.0)),
     # clavicle: elevation 45, depression 10, protraction/retraction 30, axial rotation 30
     "left_collar": JointLimit(0, (-30.0, -30.0, -10.0), (30.0, 30.0, 45.0)),
