@@ -10,6 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
+from lidarcap.cli import main
 from lidarcap.errors import InputError
 from simulate.layout import read_split, split_attrs
 from tests.smpl_fixtures import reference_lbs, stick_model, write_official_pkl
@@ -182,6 +183,11 @@ def test_official_hdf5_round_trip(tmp_path):
     d = read_split(res.path, keys=["point_clouds", "is_pad"])
     # Stored clouds pass through untouched (no second resampling).
     np.testing.assert_array_equal(d["point_clouds"][~d["is_pad"]], clouds)
+    # The CLI names the output after the file's split instead of converting it twice.
+    assert main(["data", "prepare", "lidarhuman26m", "--root", str(path), "--out", str(tmp_path / "cli"),
+                 "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "cli").iterdir()) == ["lidarhuman26m_test.hdf5",
+                                                                    "lidarhuman26m_test.json"]
 
 
 def test_bad_release_files(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def _optional_float(text: str) -> float | None:
@@ -115,6 +116,10 @@ def _prepare(args: argparse.Namespace) -> int:
     from train.datasets.prepare import prepare
 
     splits = [args.split] if args.split else ["train", "test"]
+    root = Path(args.root)
+    if args.source == "lidarhuman26m" and root.is_file() and not args.split:
+        # An official HDF5 file is one split; name the output after it.
+        splits = [next((s for s in ("train", "test") if s in root.stem), "all")]
     if args.name and len(splits) > 1:
         raise InputError("--name names one output file; give --split as well")
     for split in splits:

@@ -142,7 +142,11 @@ def _numbered(folder: Path, suffix: str) -> dict[int, Path]:
 
 
 class LiDARHuman26M(Reader):
-    """Release tree (directory) or official-layout HDF5 file (path ending in .hdf5/.h5)."""
+    """Release tree (a directory) or an official-layout HDF5 file.
+
+    `split` and `sequences` select sequences of a release tree; an HDF5 file is
+    one split already and is read whole.
+    """
 
     name = "lidarhuman26m"
 
@@ -252,7 +256,7 @@ class LiDARHuman26M(Reader):
         n = len(data["pose"])
         keep = ~data["is_pad"].astype(bool) if "is_pad" in data else np.ones(n, bool)
         if "seq_id" in data:
-            groups = [np.flatnonzero((data["seq_id"] == s) & keep) for s in np.unique(data["seq_id"])]
+            groups = [np.flatnonzero(data["seq_id"] == s) for s in np.unique(data["seq_id"])]
         else:
             self.summary.note(f"{self.root}: no seq_id; read as windows of {WINDOW} frames")
             groups = [np.arange(i, min(i + WINDOW, n)) for i in range(0, n, WINDOW)]
