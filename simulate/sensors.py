@@ -213,6 +213,11 @@ def load_sensor(source: str | Path, overrides: dict[str, Any] | None = None) -> 
     else:
         raise InputError(f"{path}: unknown sensor file type; expected .json (Ouster) or .yaml")
     data = _apply_overrides(data, overrides)
+    # Optional sections are checked on their own first: a failed Optional[...] match
+    # would otherwise hide which key inside them is wrong.
+    for key, cls in (("beams", BeamTable), ("pattern", PatternConfig)):
+        if isinstance(data.get(key), dict):
+            from_dict(cls, data[key], source=str(path), prefix=key)
     sensor = from_dict(Sensor, data, source=str(path))
     if sensor.pattern is not None and not Path(sensor.pattern.file).is_absolute():
         resolved = dataclasses.replace(sensor.pattern, file=str(path.parent / sensor.pattern.file))
