@@ -1,0 +1,197 @@
+"""train.pointnet2 against naive numpy FPS / ball query and a plain grouped MLP."""
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from train.pointnet2 import (PointNet2Encoder, PointNetEncoder, SetAbstraction, ball_query,
+                             farthest_point_sample, gather_points, group)
+
+
+def _human_like_clouds(b, n_out=512, seed=0):
+    """Clouds padded to 512 by the official repeat rule, so they hold many duplicates."""
+    rng = np.random.default_rng(seed)
+    clouds = []
+    for _ in range(b):
+        n = int(rng.integers(30, 450))
+        p = rng.normal(size=(n, 3)) * [0.15, 0.12, 0.45]
+        if n < n_out:
+            rep = np.repeat(p, n_out // n, axis=0)
+            p = np.concatenate([rep, rep[: n_out % n]])
+        else:
+            p = p[rng.integers(0, n, n_out)]
+        clouds.append(p)
+    return np.stack(clouds)
+
+
+def _naive_fps(points, npoint, start=0):
+    chosen = [start]
+    dist = np.full(len(points), np.inf)
+    for _ in range(npoint - 1):
+        dist = np.minimum(dist, ((points - points[chosen[-1]]) ** 2).sum(1))
+        chosen.append(int(np.argmax(dist)))
+    return chosen
+
+
+def _naive_ball_query(points, centres, radius, nsample):
+    out = np.zeros((len(centres), nsample), dtype=np.int64)
+    for i, c in enumerate(centres):
+        found = np.flatnonzero(((points - c) ** 2).sum(1) < radius ** 2)[:nsample].tolist()
+        if found:
+            out[i] = found + [found[0]] * (nsample - len(found))
+    return out
+
+
+def test_fps_matches_naive_numpy_with_duplicates():
+    clouds = _human_like_clouds(6)
+    idx = farthest_point_sample(torch.tensor(clouds, dtype=torch.float32), 256).numpy()
+    for b in range(len(clouds)):
+        assert idx[b].tolist() == _naive_fps(clouds[b].astype(np.float32).astype(np.float64), 256)
+
+
+def test_fps_seeded_start():
+    clouds = _human_like_clouds(4, seed=1)
+    g = torch.Generator().manual_seed(7)
+    starts = torch.randint(512, (4, 1), generator=torch.Generator().manual_seed(7))[:, 0].tolist()
+    idx = farthest_point_sample(torch.tensor(clouds, dtype=torch.float32), 64, generator=g).numpy()
+    for b in range(4):
+        assert idx[b].tolist() == _naive_fps(clouds[b], 64, start=starts[b])
+    idx2 = farthest_point_sample(torch.tensor(clouds, dtype=torch.float32), 64,
+                                 generator=torch.Generator().manual_seed(7)).numpy()
+    np.testing.assert_array_equal(idx, idx2)
+
+
+def test_fps_picks_extremes_on_a_line():
+    # Points on a line: after 0 (at x=0) the farthest is x=10, then the middle.
+    xs = torch.tensor([[0.0, 3.0, 10.0, 5.0, 4.9]])
+    pts = torch.stack([xs, torch.zeros_like(xs), torch.zeros_like(xs)], -1)
+    assert farthest_point_sample(pts, 3)[0].tolist() == [0, 2, 3]
+
+
+def test_ball_query_matches_brute_force():
+    # 20 clouds: more than one CPU chunk, so the chunked path is exercised.
+    clouds = _human_like_clouds(20, seed=2)
+    pts = torch.tensor(clouds, dtype=torch.float32)
+    centres = gather_points(pts, farthest_point_sample(pts, 256))
+    for radius, nsample in [(0.2, 32), (0.4, 32), (0.05, 8)]:
+        idx = ball_query(pts, centres, radius, nsample).numpy()
+        p64 = pts.double().numpy()
+        c64 = centres.double().numpy()
+        for b in range(len(clouds)):
+            ref = _naive_ball_query(p64[b], c64[b], radius, nsample)
+            d2 = ((c64[b][:, None] - p64[b][None]) ** 2).sum(-1)
+            # Rows with a point within float32 rounding of the sphere are ambiguous.
+            ok = ~(np.abs(d2 - radius ** 2) < 1e-6).any(1)
+            np.testing.assert_array_equal(idx[b][ok], ref[ok])
+            assert ok.mean() > 0.9
+
+
+def test_ball_query_empty_ball_gives_index_zero_and_padding_by_hand():
+    pts = torch.tensor([[[0.0, 0, 0], [1.0, 0, 0], [0.05, 0, 0], [5.0, 0, 0], [0.01, 0, 0]]])
+    centres = torch.tensor([[[0.0, 0, 0], [100.0, 0, 0], [1.0, 0, 0]]])
+    idx = ball_query(pts, centres, 0.1, 4)[0].tolist()
+    assert idx[0] == [0, 2, 4, 0]   # in index order, padded with the first found
+    assert idx[1] == [0, 0, 0, 0]   # nothing in range
+    assert idx[2] == [1, 1, 1, 1]
+    # Strict inequality: a point exactly on the sphere is outside.
+    on = torch.tensor([[[0.0, 0, 0], [0.5, 0, 0]]])
+    assert ball_query(on, on[:, :1], 0.5, 2)[0, 0].tolist() == [0, 0]
+
+
+def test_group_relative_xyz_then_features():
+    g = torch.Generator().manual_seed(0)
+    xyz = torch.randn(2, 10, 3, generator=g)
+    feats = torch.randn(2, 10, 4, generator=g)
+    centres = xyz[:, :3]
+    idx = torch.randint(10, (2, 3, 5), generator=g)
+    out = group(xyz, centres, feats, idx)
+    assert out.shape == (2, 3, 5, 7)
+    for b in range(2):
+        for s in range(3):
+            for k in range(5):
+                j = idx[b, s, k]
+                torch.testing.assert_close(out[b, s, k, :3], xyz[b, j] - centres[b, s])
+                torch.testing.assert_close(out[b, s, k, 3:], feats[b, j])
+
+
+def _plain_sa(sa, xyz, feats, training):
+    """Set abstraction done the textbook way: group, then Linear/BN/ReLU per row, max."""
+    if sa.npoint is None:
+        x = xyz if feats is None else torch.cat([xyz, feats], -1)
+        pool_dim = 1
+    else:
+        centres = gather_points(xyz, farthest_point_sample(xyz, sa.npoint))
+        x = group(xyz, centres, feats, ball_query(xyz, centres, sa.radius, sa.nsample))
+        pool_dim = 2
+    shape = x.shape[:-1]
+    x = x.reshape(-1, x.shape[-1])
+    for lin, bn in zip(sa.mlp.linears, sa.mlp.norms):
+        x = F.batch_norm(x @ lin.weight.t(), bn.running_mean.clone(), bn.running_var.clone(),
+                         bn.weight, bn.bias, training=training, eps=bn.eps)
+        x = torch.relu(x)
+    return x.reshape(*shape, -1).amax(pool_dim)
+
+
+@pytest.mark.parametrize("training", [True, False])
+def test_set_abstraction_equals_plain_grouped_mlp(training):
+    torch.manual_seed(0)
+    pts = torch.tensor(_human_like_clouds(6, seed=3), dtype=torch.float32)
+    sa1 = SetAbstraction(0, [16, 16, 32], npoint=64, radius=0.2, nsample=32)
+    sa2 = SetAbstraction(32, [32, 64], npoint=32, radius=0.4, nsample=16)
+    sa3 = SetAbstraction(64, [64, 128])
+    for sa in (sa1, sa2, sa3):
+        for bn in sa.mlp.norms:  # non-trivial affine and running statistics
+            bn.weight.data.uniform_(0.5, 1.5)
+            bn.bias.data.uniform_(-0.2, 0.2)
+            bn.running_mean.uniform_(-0.1, 0.1)
+            bn.running_var.uniform_(0.5, 2.0)
+        sa.train(training)
+    with torch.no_grad():
+        c1, f1 = sa1(pts, None)
+        ref1 = _plain_sa(sa1, pts, None, training)
+        torch.testing.assert_close(f1, ref1, atol=1e-4, rtol=1e-4)
+        c2, f2 = sa2(c1, f1)
+        torch.testing.assert_close(f2, _plain_sa(sa2, c1, f1, training), atol=1e-4, rtol=1e-4)
+        c3, f3 = sa3(c2, f2)
+        assert c3 is None
+        torch.testing.assert_close(f3, _plain_sa(sa3, c2, f2, training), atol=1e-4, rtol=1e-4)
+
+
+def test_eval_chunking_does_not_change_the_result(monkeypatch):
+    import train.pointnet2 as p2
+    torch.manual_seed(0)
+    enc = PointNet2Encoder().eval()
+    pts = torch.tensor(_human_like_clouds(5, seed=4), dtype=torch.float32)
+    with torch.no_grad():
+        chunked = enc(pts)
+        monkeypatch.setattr(p2, "_CPU_EVAL_ROWS", 1 << 30)
+        whole = enc(pts)
+    torch.testing.assert_close(chunked, whole, atol=1e-5, rtol=1e-5)
+
+
+def test_paper_encoder_shapes_and_gradients():
+    torch.manual_seed(0)
+    enc = PointNet2Encoder()
+    assert [sa.npoint for sa in enc.levels] == [256, 128, None]
+    assert [sa.radius for sa in enc.levels] == [0.2, 0.4, None]
+    assert [lin.weight.shape[1] for lin in enc.levels[0].mlp.linears] == [3, 64, 64]
+    assert [lin.weight.shape[1] for lin in enc.levels[1].mlp.linears] == [131, 128, 128]
+    assert [lin.weight.shape[1] for lin in enc.levels[2].mlp.linears] == [259, 256, 512]
+    pts = torch.tensor(_human_like_clouds(3, seed=5), dtype=torch.float32)
+    out = enc(pts)
+    assert out.shape == (3, 1024)
+    out.square().mean().backward()
+    for name, p in enc.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, name
+
+
+def test_pointnet_baseline_is_permutation_invariant():
+    torch.manual_seed(0)
+    enc = PointNetEncoder().eval()
+    pts = torch.tensor(_human_like_clouds(2, seed=6), dtype=torch.float32)
+    perm = torch.randperm(512)
+    with torch.no_grad():
+        torch.testing.assert_close(enc(pts), enc(pts[:, perm]))
+    assert enc(pts).shape == (2, 1024)
