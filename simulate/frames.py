@@ -12,13 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from lidarcap.errors import InputError
+from motions.mjcf import WORLD_FROM_SMPL
 from motions.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle,
                                quaternion_slerp, quaternion_to_axis_angle)
 
-# SMPL world (Y up, X to the subject's left at rest) → a Z-up frame: y → z, z → −y.
-YUP_TO_ZUP = np.array([[1.0, 0.0, 0.0],
-                       [0.0, 0.0, -1.0],
-                       [0.0, 1.0, 0.0]])
+# SMPL world (Y up) → a Z-up frame, (x, y, z) → (x, −z, y): the same map as the MuJoCo humanoid's.
+YUP_TO_ZUP = WORLD_FROM_SMPL
 
 
 def sample_clip(pose: np.ndarray, trans: np.ndarray, fps: float,

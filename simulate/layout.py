@@ -51,6 +51,7 @@ RAGGED_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
     "raw_ring": ((), "int32"),
     "raw_time": ((), "float64"),
     "raw_intensity": ((), "float32"),
+    "raw_label": ((), "int32"),   # geometry id of each crop point (0 = the subject)
 }
 
 

@@ -59,7 +59,10 @@ class PlacementConfig:
     table_edges: list[float] = field(default_factory=lambda: list(DISTANCE_TABLE_EDGES), metadata=rng(0.0, 500.0))
     table_shares: list[float] = field(default_factory=lambda: list(DISTANCE_TABLE_SHARES), metadata=rng(0.0, None))
     # Bearing of the path centre, from the sensor's forward axis, counter-clockwise (deg).
-    azimuth_deg: list[float] = field(default_factory=lambda: [-180.0, 180.0], metadata=rng(-360.0, 360.0))
+    # The front half by default: a spinning sensor's frame starts and ends behind it
+    # (Ouster: at the connector), and a person on that seam is seen half at the start
+    # and half at the end of the sweep, 100 ms apart, which no single label pose fits.
+    azimuth_deg: list[float] = field(default_factory=lambda: [-90.0, 90.0], metadata=rng(-360.0, 360.0))
     # The body's initial facing relative to looking straight at the sensor (deg).
     heading_deg: list[float] = field(default_factory=lambda: [-180.0, 180.0], metadata=rng(-360.0, 360.0))
     tries: int = field(default=32, metadata=rng(1, 10000))

@@ -1,0 +1,660 @@
+"""The synthetic dataset generator: motion clips → posed bodies → scans → LiDARCap files.
+
+Work is split into sequences. Every random draw of sequence i comes from
+`SeedSequence(seed, spawn_key=(1, i))` (the subject pool from spawn key (0,)),
+so a sequence's bytes never depend on which other sequences ran, in which order
+or on which machine. Each finished sequence is cached as a chunk file; the
+dataset files are assembled from the chunks in sequence order. Hence `--resume`
+(skip cached chunks), `--shard i/N` (sequences with index % N == i) and `merge`
+(assemble the chunks of all shards) give the same bytes as one uninterrupted run.
+
+Per sequence: draw a subject (β), a clip and a placement → sample the clip at
+each frame's sweep start and end (the keyframes of the rolling shutter) → skin
+the body → scan with the ground, occluders and other people → crop the person →
+label the frame with the pose at the time the sweep passed over the person →
+fix to 512 points (layout.fix_points_num).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from lidarcap.atomic import atomic_path, write_text
+from lidarcap.config import ConfigError, choice, from_dict, load_config, rng, to_dict
+from lidarcap.errors import InputError
+from simulate import layout
+from simulate.frames import official_full_joints, sample_clip, transform_smpl
+from simulate.scene import (SceneConfig, StaticMesh, draw_mount, ground_mesh, load_occluders, place_other,
+                            place_subject, to_sensor)
+from simulate.segment import SegmentConfig, crop_person
+
+SPLITS = ("train", "test")
+CONFIG_NAME = "simulate_config.yaml"
+CHUNK_DIR = "chunks"
+SHARD_MANIFEST = "shard.json"
+COMPLETE_MANIFEST = "complete.json"
+# Geometry ids in a scan: the subject is 0 (simulate.scan); then these, in order.
+GROUND_LABEL = 1
+
+
+@dataclass
+class MotionConfig:
+    """Which motions play: generated kinds (motions.library) and/or clip files."""
+    kinds: list[str] = field(default_factory=lambda: ["walk"])
+    clips: list[Path] = field(default_factory=list)
+    # One weight per kind, then per clip file; empty = all equal.
+    weights: list[float] = field(default_factory=list, metadata=rng(0.0, None))
+    # Keyword arguments for make_clip, per kind.
+    style: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # Frame rate of generated clips (frames are interpolated to the sensor's sweep times).
+    fps: float = field(default=30.0, metadata=rng(1.0, 1000.0))
+
+    def validate(self) -> None:
+        n = len(self.kinds) + len(self.clips)
+        if n == 0:
+            raise ConfigError("expected at least one entry in 'kinds' or 'clips'")
+        if self.weights and (len(self.weights) != n or sum(self.weights) <= 0):
+            raise ConfigError(f"key 'weights': expected {n} non-negative weights (kinds, then clips) "
+                              "with a positive sum")
+        unknown = set(self.style) - set(self.kinds)
+        if unknown:
+            raise ConfigError(f"key 'style': {sorted(unknown)} are not in 'kinds'")
+
+
+@dataclass
+class SubjectsConfig:
+    """A pool of subjects (β draws, N(0, betas_std²) per coefficient); each sequence picks one."""
+    count: int = field(default=13, metadata=rng(1, 100000))
+    betas_std: float = field(default=1.0, metadata=rng(0.0, 5.0))
+
+
+@dataclass
+class SplitConfig:
+    sequences: int = field(default=1, metadata=rng(0, 1000000))
+    frames: int = field(default=160, metadata=rng(1, 10000000))
+
+
+@dataclass
+class OutputConfig:
+    hdf5: bool = True
+    release: bool = True
+    ply_format: str = field(default="binary", metadata=choice("binary", "ascii"))
+    # Variable-length crop points with ring, time, intensity and geometry label.
+    raw: bool = True
+    imu: bool = False
+    summary: bool = True
+    summary_scans: int = field(default=4, metadata=rng(0, 64))
+    # Keep the per-sequence chunk files after the dataset is assembled.
+    keep_chunks: bool = False
+
+
+@dataclass
+class SimulateConfig:
+    seed: int = field(default=0, metadata=rng(0, None))
+    sensor: str = "ouster-os1-128"
+    # Dotted sensor keys set on top of the sensor file (e.g. columns, column_period_s).
+    sensor_overrides: dict[str, Any] = field(default_factory=dict)
+    # true: the sensor's noise model; false: exact ranges; a mapping: keys of the
+    # sensor's noise section (simulate.noise.NoiseConfig) set on top of its defaults.
+    noise: bool | dict[str, Any] = True
+    body: str = "free"
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    motions: MotionConfig = field(default_factory=MotionConfig)
+    subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
+    train: SplitConfig = field(default_factory=lambda: SplitConfig(sequences=4))
+    test: SplitConfig = field(default_factory=lambda: SplitConfig(sequences=1))
+    # Dataset frame rate; None = the sensor's rotation rate (one frame per sweep).
+    fps: float | None = field(default=None, metadata=rng(0.0, 1000.0, lo_open=True))
+    empty_frames: str = field(default="skip", metadata=choice("skip", "keep"))
+    crop: SegmentConfig = field(default_factory=SegmentConfig)
+    # When a frame's label pose is taken: when the sweep passed the subject, or at sweep start / middle.
+    label_time: str = field(default="hit", metadata=choice("hit", "start", "mid"))
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    def validate(self) -> None:
+        if self.train.sequences + self.test.sequences == 0:
+            raise ConfigError("train.sequences + test.sequences: expected at least one sequence")
+        if not (self.output.hdf5 or self.output.release):
+            raise ConfigError("output: expected hdf5 and/or release to be true")
+
+
+def load_simulate_config(path: str | Path, overrides: dict[str, Any] | None = None) -> SimulateConfig:
+    return load_config(SimulateConfig, path, overrides)
+
+
+def config_text(cfg: SimulateConfig) -> str:
+    return yaml.safe_dump(to_dict(cfg), sort_keys=True)
+
+
+def input_digest(cfg: SimulateConfig) -> str:
+    """SHA-256 of the resolved config and the bytes of every input file it names."""
+    h = hashlib.sha256(config_text(cfg).encode())
+    files = [Path(cfg.sensor), Path(cfg.body)] + list(cfg.motions.clips)
+    if cfg.scene.occluders is not None:
+        files.append(Path(cfg.scene.occluders))
+    for p in files:
+        if p.is_file():
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------ planning
+
+@dataclass(frozen=True)
+class SequencePlan:
+    index: int   # global, train first
+    split: str
+    name: str    # sequence id in the release layout and seq_id in the HDF5 (index + 1)
+    frames: int
+
+
+def plan_sequences(cfg: SimulateConfig) -> list[SequencePlan]:
+    plans, i = [], 0
+    for split in SPLITS:
+        sc: SplitConfig = getattr(cfg, split)
+        for _ in range(sc.sequences):
+            plans.append(SequencePlan(i, split, str(i + 1), sc.frames))
+            i += 1
+    return plans
+
+
+def parse_shard(text: str | None) -> tuple[int, int]:
+    """'i/N' with 0 <= i < N; None = the whole job (0/1)."""
+    if text is None:
+        return 0, 1
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise InputError(f"--shard: expected i/N (e.g. 0/4), got {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise InputError(f"--shard: expected 0 <= i < N, got {text!r}")
+    return i, n
+
+
+def _streams(seed: int, key: tuple[int, ...], n: int) -> list[np.random.Generator]:
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed, spawn_key=key).spawn(n)]
+
+
+# ------------------------------------------------------------------ per-process context
+
+class Context:
+    """What every sequence of one config shares: body, sensor, static meshes, subject pool, clip files."""
+
+    def __init__(self, cfg: SimulateConfig):
+        from motions.body import load_body_model
+        from simulate.sensors import load_sensor
+
+        self.cfg = cfg
+        self.body = load_body_model(cfg.body)
+        from simulate.scan import resolve_noise
+
+        self.sensor = load_sensor(cfg.sensor, dict(cfg.sensor_overrides) or None)
+        # Resolved once, so a bad noise key fails before any work starts.
+        self.noise = resolve_noise(self.sensor, cfg.noise)
+        self.frame_period = 1.0 / self.sensor.rate_hz
+        self.fps = cfg.fps or self.sensor.rate_hz
+        if self.fps > self.sensor.rate_hz * (1 + 1e-9):
+            raise InputError(f"fps: {self.fps} frames/s exceeds the sensor's {self.sensor.rate_hz} sweeps/s")
+        static = []
+        if cfg.scene.ground.enabled:
+            static.append(ground_mesh(cfg.scene.ground))
+        if cfg.scene.occluders is not None:
+            static += load_occluders(cfg.scene.occluders, cfg.scene.ground.half_size)
+        self.static_site: list[StaticMesh] = static
+        (gen,) = _streams(cfg.seed, (0,), 1)
+        self.subject_betas = gen.normal(0.0, cfg.subjects.betas_std, (cfg.subjects.count, 10))
+        self._clips: dict[Path, Any] = {}
+        self._humanoids: dict[int, Any] = {}
+
+    def humanoid(self, subject: int):
+        """The MuJoCo humanoid of one subject, built once (for IMU synthesis)."""
+        if subject not in self._humanoids:
+            from motions.mjcf import build_humanoid
+            self._humanoids[subject] = build_humanoid(self.body, self.subject_betas[subject])
+        return self._humanoids[subject]
+
+    def clip_file(self, path: Path):
+        if path not in self._clips:
+            from motions.clips import load_clip
+            self._clips[path] = load_clip(path, body=self.body)
+        return self._clips[path]
+
+
+# ------------------------------------------------------------------ one sequence
+
+def _draw_clip(ctx: Context, gen: np.random.Generator, seconds: float):
+    """(clip, start time) covering `seconds`: a generated kind or a window of a clip file."""
+    m = ctx.cfg.motions
+    options = list(m.kinds) + list(m.clips)
+    w = np.asarray(m.weights or [1.0] * len(options), dtype=np.float64)
+    k = int(gen.choice(len(options), p=w / w.sum()))
+    clip_seed = int(gen.integers(2 ** 31))
+    if k < len(m.kinds):
+        from motions.library import make_clip
+        kind = m.kinds[k]
+        # One frame of slack past the last sweep so interpolation never runs off the end.
+        clip = make_clip(kind, seconds + 2.0 / m.fps, m.fps, clip_seed, **m.style.get(kind, {}))
+        return clip, 0.0
+    clip = ctx.clip_file(Path(options[k]))
+    spare = clip.duration - seconds
+    if spare < 0:
+        raise InputError(f"{options[k]}: the clip lasts {clip.duration:.2f} s; a sequence needs {seconds:.2f} s "
+                         "(shorten train/test.frames or use a longer clip)")
+    return clip, float(gen.uniform(0.0, spare))
+
+
+def _skin_placed(ctx: Context, clip, start: float, times: np.ndarray, betas: np.ndarray, placement,
+                 chunk: int = 128) -> tuple[np.ndarray, Any]:
+    """Vertices (K, V, 3) float32 in the sensor frame at clip times start + `times`,
+    and the placement lifted so the lowest vertex touches the ground."""
+    verts = np.empty((len(times), ctx.body.num_vertices, 3), dtype=np.float32)
+    if len(times) == 0:   # never seen: nothing to ground or scan
+        return verts, placement
+    pose, trans = sample_clip(clip.pose, clip.trans, clip.fps, start + times)
+    low = np.inf
+    for s in range(0, len(times), chunk):
+        v = ctx.body.forward(pose[s:s + chunk], betas, trans[s:s + chunk]).vertices
+        site = v @ placement.R.T + placement.t
+        low = min(low, float(site[..., 2].min()))
+        verts[s:s + chunk] = site
+    placement = dataclasses.replace(placement, t=placement.t - [0.0, 0.0, low])
+    Rs, ts = placement.mount.site_to_sensor()
+    shift = ts - Rs @ [0.0, 0.0, low]
+    for s in range(0, len(times), chunk):
+        verts[s:s + chunk] = verts[s:s + chunk] @ Rs.T.astype(np.float32) + shift.astype(np.float32)
+    return verts, placement
+
+
+def _firing_windows(sensor, pelvis_start: np.ndarray, pelvis_end: np.ndarray, reach: float) -> np.ndarray:
+    """(n, 2) first and last firing time (s from sweep start) of the rays that can reach a body
+    within `reach` of its pelvis during each sweep; NaN where no ray can."""
+    from simulate.raycast import culled_rays
+
+    L = np.linalg.inv(sensor.lidar_to_sensor_matrix)
+    out = np.full((len(pelvis_start), 2), np.nan)
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+    for k, (a, b) in enumerate(zip(pelvis_start, pelvis_end)):
+        lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
+        corners = (lo + hi) / 2 + signs * (hi - lo) / 2
+        c = corners @ L[:3, :3].T + L[:3, 3]
+        rays = culled_rays(sensor, c.min(axis=0), c.max(axis=0), frame_index=k)
+        if len(rays):
+            t0, t1 = float(rays.time.min()), float(rays.time.max())
+            out[k] = t0, max(t1, t0 + 1e-6)   # keyframe times must increase
+    return out
+
+
+def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
+    """All frames of one sequence: per-frame arrays (kept frames only), ragged crops and metadata."""
+    from simulate.scan import Scanner
+
+    cfg = ctx.cfg
+    g_subject, g_motion, g_place, g_others, g_scan, g_crop, g_fix = _streams(cfg.seed, (1, plan.index), 7)
+    subject = int(g_subject.integers(cfg.subjects.count))
+    betas = ctx.subject_betas[subject]
+    period = ctx.frame_period
+    n = plan.frames
+    starts = np.arange(n) / ctx.fps
+    seconds = starts[-1] + period
+    clip, start = _draw_clip(ctx, g_motion, seconds)
+    j0 = ctx.body.rest_joints(betas)[0]
+
+    mount = draw_mount(cfg.scene.mount, g_place)
+    pose_s, trans_s = sample_clip(clip.pose, clip.trans, clip.fps, start + starts)
+    pelvis = trans_s + j0
+    placement = place_subject(cfg.scene.placement, pelvis, 0.0, pose_s[0, :3], mount, g_place,
+                              what=f"sequence {plan.name} ({clip.kind or clip.source})")
+    # Rolling shutter: the body's keyframes bracket the time window in which rays can
+    # reach it (a few ms for a person at 12-28 m), so linear interpolation between them
+    # is exact to well under a millimetre even for swinging limbs.
+    R0, t0 = placement.clip_to_sensor()
+    ends = sample_clip(clip.pose, clip.trans, clip.fps, start + starts + period)[1] + j0
+    reach = float(np.ptp(ctx.body.rest_vertices(betas)[:, 1]))   # no vertex is farther from the pelvis
+    windows = _firing_windows(ctx.sensor, pelvis @ R0.T + t0, ends @ R0.T + t0, reach)
+    seen = np.flatnonzero(np.isfinite(windows[:, 0]))
+    key_times = (starts[seen, None] + windows[seen]).ravel()
+    verts, placement = _skin_placed(ctx, clip, start, key_times, betas, placement)
+    subject_xy = placement.site_points(pelvis)[:, :2]
+    mid_times = key_times.reshape(-1, 2).mean(axis=1)
+
+    others: list[np.ndarray] = []   # vertices (len(seen), V, 3) of each other person, mid-window
+    lo, hi = cfg.scene.others.count
+    for _ in range(int(g_others.integers(lo, hi + 1))):
+        o_clip, o_start = _draw_clip(ctx, g_others, seconds)
+        o_betas = ctx.subject_betas[int(g_others.integers(cfg.subjects.count))]
+        o_pose, o_trans = sample_clip(o_clip.pose, o_clip.trans, o_clip.fps, o_start + starts)
+        o_pl = place_other(cfg.scene.others, cfg.scene.placement, placement, subject_xy,
+                           o_trans + ctx.body.rest_joints(o_betas)[0], 0.0, o_pose[0, :3], g_others)
+        if o_pl is not None and len(seen):
+            others.append(_skin_placed(ctx, o_clip, o_start, mid_times, o_betas, o_pl)[0])
+
+    static = [to_sensor(m, mount) for m in ctx.static_site]
+    Rs, _ = mount.site_to_sensor()
+    ground_plane = (Rs @ [0.0, 0.0, 1.0], mount.height)   # n·x + d = 0 in the sensor frame
+    R, t = placement.clip_to_sensor()
+    pelvis_sensor = pelvis @ R.T + t
+    frame_seeds = g_scan.integers(0, 2 ** 63, n)
+    static_extras = [(m.vertices, m.faces) for m in static]
+    # The subject is the one deformable mesh (refit per frame); other people join the
+    # static meshes, which needs a new scene per frame.
+    scanner = None if others else Scanner(ctx.body.faces, ctx.body.num_vertices, static_extras)
+
+    offsets = np.full(n, 0.0 if cfg.label_time == "start" else 0.5 * period)
+    empty = np.zeros(0)
+    crops = [{"points": np.zeros((0, 3)), "ring": empty, "time": empty, "intensity": empty, "label": empty}] * n
+    for j, k in enumerate(seen):
+        if others:
+            scanner = Scanner(ctx.body.faces, ctx.body.num_vertices,
+                              static_extras + [(v[j], ctx.body.faces) for v in others])
+        scan = scanner.scan(ctx.sensor, verts[2 * j:2 * j + 2], noise=ctx.noise, seed=int(frame_seeds[k]),
+                            times=windows[k], frame_index=int(k))
+        on_body = scan.label == 0
+        if cfg.label_time == "hit" and on_body.any():
+            offsets[k] = float(scan.time[on_body].mean())
+        idx = crop_person(scan.points, scan.label, cfg.crop, expected=pelvis_sensor[k],
+                          ground=ground_plane, gen=g_crop)
+        crops[k] = {"points": scan.points[idx], "ring": scan.ring[idx], "time": scan.time[idx],
+                    "intensity": scan.intensity[idx], "label": scan.label[idx]}
+
+    # Labels: the pose when the sweep passed over the subject, in the LiDAR frame.
+    pose_c, trans_c = sample_clip(clip.pose, clip.trans, clip.fps, start + starts + offsets)
+    pose, trans = transform_smpl(pose_c, trans_c, j0, R, t)
+    distance = np.linalg.norm(placement.site_points(trans_c + j0)[:, :2], axis=1)
+
+    counts = np.array([len(c["points"]) for c in crops])
+    keep = np.flatnonzero(counts > 0) if cfg.empty_frames == "skip" else np.arange(n)
+    clouds = np.zeros((len(keep), layout.NUM_POINTS, 3))
+    for i, k in enumerate(keep):
+        if counts[k]:
+            clouds[i] = layout.fix_points_num(crops[k]["points"], g_fix)
+    frames = {
+        "pose": pose[keep], "shape": np.tile(betas, (len(keep), 1)), "trans": trans[keep],
+        "point_clouds": clouds, "points_num": np.minimum(counts[keep], layout.NUM_POINTS).astype(np.float64),
+        "full_joints": official_full_joints(ctx.body, pose[keep]) if len(keep) else np.zeros((0, 24, 3)),
+        "seq_id": np.full(len(keep), int(plan.name)), "frame_id": keep.astype(np.int64),
+        "distance": distance[keep], "sensor_height": np.full(len(keep), mount.height),
+    }
+    if cfg.output.imu:
+        acc, gyro = _imu(ctx, clip, subject, start + starts + offsets)
+        frames["imu_acc"], frames["imu_gyro"] = acc[keep], gyro[keep]
+    ragged = {
+        "raw_points": [crops[k]["points"] for k in keep], "raw_ring": [crops[k]["ring"] for k in keep],
+        "raw_time": [crops[k]["time"] for k in keep], "raw_intensity": [crops[k]["intensity"] for k in keep],
+        "raw_label": [crops[k]["label"] for k in keep],
+    }
+    meta = {
+        "name": plan.name, "split": plan.split, "index": plan.index, "kind": clip.kind, "source": clip.source,
+        "clip_start_s": start, "subject": subject, "sensor_height": mount.height, "tilt_deg": mount.tilt_deg,
+        "bearing_deg": float(np.degrees(placement.bearing)), "heading_deg": float(np.degrees(placement.heading)),
+        "centre_distance": placement.distance, "frames": n, "kept": int(len(keep)),
+        "empty": int(np.count_nonzero(counts == 0)), "others": len(others),
+    }
+    return {"frames": frames, "ragged": ragged, "meta": meta}
+
+
+def _imu(ctx: Context, clip, subject: int, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """IMU readings of the clip, interpolated at `times`.
+
+    Readings are in each segment's own frame, so the placement (a turn about
+    the vertical and a shift) does not change them; they are computed at the
+    clip's rate, where finite differences are accurate, not at 10 Hz.
+    """
+    from motions.imu import synthesize_imu
+    acc, gyro = synthesize_imu(ctx.body, clip, ctx.subject_betas[subject], humanoid=ctx.humanoid(subject))
+    x = np.arange(len(acc)) / clip.fps
+
+    def interp(a):
+        flat = a.reshape(len(a), -1)
+        return np.stack([np.interp(times, x, flat[:, i]) for i in range(flat.shape[1])], 1).reshape(
+            (len(times),) + a.shape[1:])
+    return interp(acc), interp(gyro)
+
+
+# ------------------------------------------------------------------ chunk files
+
+def chunk_path(out: Path, index: int) -> Path:
+    return out / CHUNK_DIR / f"seq_{index:06d}.npz"
+
+
+def save_chunk(path: Path, result: dict[str, Any]) -> None:
+    arrays = {f"f_{k}": v for k, v in result["frames"].items()}
+    for k, rows in result["ragged"].items():
+        shape, dtype = layout.RAGGED_KEYS[k]
+        rows = [np.asarray(r, dtype=dtype).reshape((-1,) + shape) for r in rows]
+        arrays[f"r_{k}"] = np.concatenate(rows) if rows else np.zeros((0,) + shape, dtype)
+        arrays[f"o_{k}"] = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+    arrays["meta"] = np.array(json.dumps(result["meta"], sort_keys=True))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+
+def load_chunk(path: Path) -> dict[str, Any]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            frames = {k[2:]: z[k] for k in z.files if k.startswith("f_")}
+            ragged = {}
+            for k in z.files:
+                if k.startswith("r_"):
+                    flat, off = z[k], z[f"o_{k[2:]}"]
+                    ragged[k[2:]] = [flat[off[i]:off[i + 1]] for i in range(len(off) - 1)]
+            meta = json.loads(str(z["meta"]))
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(f"{path}: unreadable chunk file ({exc}); delete it and run again with --resume") from None
+    return {"frames": frames, "ragged": ragged, "meta": meta}
+
+
+# ------------------------------------------------------------------ running
+
+_WORKER: Context | None = None
+
+
+def _init_worker(cfg_dict: dict) -> None:
+    global _WORKER
+    _WORKER = Context(from_dict(SimulateConfig, cfg_dict))
+
+
+def _work(out: str, plan: SequencePlan) -> int:
+    save_chunk(chunk_path(Path(out), plan.index), simulate_sequence(_WORKER, plan))
+    return plan.frames
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: unreadable ({exc})") from None
+
+
+def _check_out(out: Path, digest: str, shard: tuple[int, int], resume: bool) -> None:
+    run = out / "run.json"
+    if run.is_file():
+        if not resume:
+            raise InputError(f"{out}: already holds a simulation; pass --resume to continue it "
+                             "or choose an empty --out")
+        stored = _read_json(run)
+        if stored.get("digest") != digest:
+            raise InputError(f"{out}: was started with a different config or input files; "
+                             "--resume needs the same ones (or choose an empty --out)")
+        if tuple(stored.get("shard", ())) != shard:
+            raise InputError(f"{out}: was started as shard {stored.get('shard')}, not {list(shard)}")
+    elif out.exists() and any(out.iterdir()):
+        raise InputError(f"{out}: exists and is not empty; choose an empty or new --out")
+
+
+def generate(cfg: SimulateConfig, out: str | Path, *, resume: bool = False, shard: str | None = None,
+             workers: int = 1, progress: bool = True) -> dict:
+    """Run (or continue) a simulation into `out`. Returns the summary (or the shard's manifest)."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    part = parse_shard(shard)
+    digest = input_digest(cfg)
+    _check_out(out, digest, part, resume)
+    if (out / COMPLETE_MANIFEST).is_file():
+        return _read_json(out / "summary.json") if (out / "summary.json").is_file() else {}
+    write_text(out / CONFIG_NAME, config_text(cfg))
+    write_text(out / "run.json", json.dumps({"digest": digest, "shard": list(part)}))
+    plans = [p for p in plan_sequences(cfg) if p.index % part[1] == part[0]]
+    todo = [p for p in plans if not chunk_path(out, p.index).is_file()]
+    bar = tqdm(total=sum(p.frames for p in plans), initial=sum(p.frames for p in plans) - sum(p.frames for p in todo),
+               unit="frame", desc="simulate", disable=not progress)
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            ctx = Context(cfg) if todo else None
+            for plan in todo:
+                save_chunk(chunk_path(out, plan.index), simulate_sequence(ctx, plan))
+                bar.update(plan.frames)
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                     initializer=_init_worker, initargs=(to_dict(cfg),)) as pool:
+                for fut in as_completed([pool.submit(_work, str(out), p) for p in todo]):
+                    bar.update(fut.result())
+    finally:
+        bar.close()
+    if part[1] > 1:
+        manifest = {"digest": digest, "shard": list(part), "sequences": [p.index for p in plans]}
+        write_text(out / SHARD_MANIFEST, json.dumps(manifest))
+        return manifest
+    summary = assemble(cfg, {p.index: chunk_path(out, p.index) for p in plans}, out)
+    _finish(cfg, out, digest, [out])
+    return summary
+
+
+def merge(shard_dirs: list[str | Path], out: str | Path) -> dict:
+    """Assemble the chunks of shards 0..N-1 of one simulation into the dataset one run would give."""
+    dirs = [Path(d) for d in shard_dirs]
+    manifests = []
+    for d in dirs:
+        if not (d / SHARD_MANIFEST).is_file():
+            raise InputError(f"{d}: not a finished shard (no {SHARD_MANIFEST}); run it to the end "
+                             "with --resume first")
+        manifests.append(_read_json(d / SHARD_MANIFEST))
+    digests = {m["digest"] for m in manifests}
+    if len(digests) != 1:
+        raise InputError(f"shards {[str(d) for d in dirs]} come from different configs or inputs")
+    counts = {m["shard"][1] for m in manifests}
+    got = sorted(m["shard"][0] for m in manifests)
+    if len(counts) != 1 or got != list(range(next(iter(counts)))):
+        raise InputError(f"shards: expected each of 0/N .. N-1/N exactly once, got "
+                         f"{sorted(tuple(m['shard']) for m in manifests)}")
+    cfg = load_simulate_config(dirs[0] / CONFIG_NAME)
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise InputError(f"{out}: exists and is not empty; choose an empty or new --out")
+    owner = {i: d for d, m in zip(dirs, manifests) for i in m["sequences"]}
+    chunks = {}
+    for plan in plan_sequences(cfg):
+        path = chunk_path(owner.get(plan.index, dirs[0]), plan.index)
+        if plan.index not in owner or not path.is_file():
+            raise InputError(f"{path}: missing chunk of sequence {plan.name}")
+        chunks[plan.index] = path
+    digest = digests.pop()
+    write_text(out / CONFIG_NAME, config_text(cfg))
+    write_text(out / "run.json", json.dumps({"digest": digest, "shard": [0, 1]}))
+    summary = assemble(cfg, chunks, out)
+    _finish(cfg, out, digest, [])
+    return summary
+
+
+def _finish(cfg: SimulateConfig, out: Path, digest: str, chunk_roots: list[Path]) -> None:
+    write_text(out / COMPLETE_MANIFEST, json.dumps({"digest": digest}))
+    if not cfg.output.keep_chunks:
+        for root in chunk_roots:
+            for p in sorted((root / CHUNK_DIR).glob("seq_*.npz")):
+                p.unlink()
+            if (root / CHUNK_DIR).is_dir() and not any((root / CHUNK_DIR).iterdir()):
+                (root / CHUNK_DIR).rmdir()
+
+
+# ------------------------------------------------------------------ assembling
+
+def _pad(result: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, list]]:
+    """One sequence padded to whole T = 16 windows by repeating its last frame (the official dump's rule)."""
+    n = len(result["frames"]["pose"])
+    idx = layout.pad_to_windows(n)
+    frames = {k: v[idx] for k, v in result["frames"].items()}
+    frames["is_pad"] = np.arange(len(idx)) >= n
+    ragged = {k: [rows[i] for i in idx] for k, rows in result["ragged"].items()}
+    return frames, ragged
+
+
+def assemble(cfg: SimulateConfig, chunks: dict[int, Path], out: Path) -> dict:
+    """Write the split files, the release layout and the summary from finished chunks."""
+    from simulate import release, summary as summ
+
+    plans = plan_sequences(cfg)
+    stats, plot_data, examples, metas_all = {}, {}, [], []
+    edges = list(cfg.scene.placement.table_edges)
+    for split in SPLITS:
+        results = [load_chunk(chunks[p.index]) for p in plans if p.split == split]
+        metas = [r["meta"] for r in results]
+        metas_all += metas
+        kept = [r for r in results if len(r["frames"]["pose"])]
+        if cfg.output.hdf5 and kept:
+            padded = [_pad(r) for r in kept]
+            frames = {k: np.concatenate([f[k] for f, _ in padded]) for k in padded[0][0]}
+            ragged = {}
+            if cfg.output.raw:
+                ragged = {k: [row for _, rg in padded for row in rg[k]] for k in padded[0][1]}
+            attrs = {"generator": "lidarcap-synth simulate", "config": config_text(cfg), "sensor": cfg.sensor,
+                     "sequences": json.dumps(metas, sort_keys=True)}
+            layout.write_split(out / f"lidarcap_{split}.hdf5", frames, ragged, attrs)
+        if cfg.output.release:
+            for r in kept:
+                f = r["frames"]
+                release.write_sequence(out, r["meta"]["name"], f["frame_id"], r["ragged"]["raw_points"],
+                                       f["pose"], f["shape"], f["trans"], cfg.output.ply_format == "binary")
+            release.write_split_list(out, split, [r["meta"]["name"] for r in kept])
+        counts = np.concatenate([[len(p) for p in r["ragged"]["raw_points"]] for r in results] or [[]]).astype(int)
+        dist = np.concatenate([r["frames"]["distance"] for r in results] or [[]])
+        stats[split] = summ.split_stats(counts, dist, edges)
+        stats[split]["sequences"] = len(results)
+        stats[split]["sequences_without_frames"] = len(results) - len(kept)
+        stats[split]["empty_frames_seen"] = int(sum(m["empty"] for m in metas))
+        plot_data[split] = (counts, dist)
+        examples += [(split, r) for r in kept]
+    result = {"sensor": cfg.sensor, "fps": cfg.fps, "empty_frames": cfg.empty_frames, "splits": stats}
+    if cfg.output.summary:
+        write_text(out / "summary.json", json.dumps(result, indent=1, sort_keys=True))
+        summ.plot_points(plot_data, edges, out / "summary_points.png")
+        if cfg.output.summary_scans:
+            summ.plot_scans(_scan_examples(cfg, examples, cfg.output.summary_scans), out / "summary_scans.png")
+    return result
+
+
+def _scan_examples(cfg: SimulateConfig, examples: list, count: int) -> list[dict]:
+    """A few frames spread over the distance range, with their labelled meshes."""
+    from motions.body import load_body_model
+    from simulate.scene import Mount
+
+    frames = [(split, r, i) for split, r in examples for i in range(len(r["frames"]["pose"]))
+              if len(r["ragged"]["raw_points"][i])]
+    if not frames:
+        return []
+    dist = np.array([r["frames"]["distance"][i] for _, r, i in frames])
+    order = np.argsort(dist, kind="stable")
+    picks = order[np.linspace(0, len(order) - 1, min(count, len(order))).round().astype(int)]
+    body = load_body_model(cfg.body)
+    out = []
+    for j in picks:
+        split, r, i = frames[j]
+        f = r["frames"]
+        verts = body.forward(f["pose"][i], f["shape"][i], f["trans"][i]).vertices[0]
+        R, _ = Mount(float(f["sensor_height"][i]), r["meta"]["tilt_deg"]).site_to_sensor()
+        pts = r["ragged"]["raw_points"][i]
+        out.append({"points": pts, "vertices": verts, "up": R @ [0.0, 0.0, 1.0],
+                    "title": f"{split} seq {r['meta']['name']} frame {int(f['frame_id'][i]) + 1}\n"
+                             f"{f['distance'][i]:.1f} m, {len(pts)} points"})
+    return out
