@@ -20,6 +20,7 @@ VERB_MODULES = (
     "motions.mujoco_cli",
     "simulate.cli",
     "train.datasets.cli",
+    "train.cli",
 )
 
 
