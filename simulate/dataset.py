@@ -214,6 +214,16 @@ class Context:
         self.subject_betas = gen.normal(0.0, cfg.subjects.betas_std, (cfg.subjects.count, 10))
         self._clips: dict[Path, Any] = {}
         self._humanoids: dict[int, Any] = {}
+        self._skinners: dict[int, Any] = {}
+
+    def skinner(self, subject: int):
+        """The fixed-shape skinner of one subject (a few recent ones are kept)."""
+        from simulate.skinning import FixedShapeSkinner
+        if subject not in self._skinners:
+            if len(self._skinners) >= 16:
+                self._skinners.pop(next(iter(self._skinners)))
+            self._skinners[subject] = FixedShapeSkinner(self.body, self.subject_betas[subject])
+        return self._skinners[subject]
 
     def humanoid(self, subject: int):
         """The MuJoCo humanoid of one subject, built once (for IMU synthesis)."""
@@ -252,26 +262,31 @@ def _draw_clip(ctx: Context, gen: np.random.Generator, seconds: float):
     return clip, float(gen.uniform(0.0, spare))
 
 
-def _skin_placed(ctx: Context, clip, start: float, times: np.ndarray, betas: np.ndarray, placement,
-                 chunk: int = 128) -> tuple[np.ndarray, Any]:
-    """Vertices (K, V, 3) float32 in the sensor frame at clip times start + `times`,
-    and the placement lifted so the lowest vertex touches the ground."""
-    verts = np.empty((len(times), ctx.body.num_vertices, 3), dtype=np.float32)
-    if len(times) == 0:   # never seen: nothing to ground or scan
-        return verts, placement
-    pose, trans = sample_clip(clip.pose, clip.trans, clip.fps, start + times)
-    low = np.inf
-    for s in range(0, len(times), chunk):
-        v = ctx.body.forward(pose[s:s + chunk], betas, trans[s:s + chunk]).vertices
-        site = v @ placement.R.T + placement.t
-        low = min(low, float(site[..., 2].min()))
-        verts[s:s + chunk] = site
-    placement = dataclasses.replace(placement, t=placement.t - [0.0, 0.0, low])
-    Rs, ts = placement.mount.site_to_sensor()
-    shift = ts - Rs @ [0.0, 0.0, low]
-    for s in range(0, len(times), chunk):
-        verts[s:s + chunk] = verts[s:s + chunk] @ Rs.T.astype(np.float32) + shift.astype(np.float32)
-    return verts, placement
+class _Posed:
+    """A placed clip sampled at given times, skinned on demand in the sensor frame.
+
+    The placement is lifted so that the lowest vertex over all the times touches the ground.
+    """
+
+    def __init__(self, ctx: Context, subject: int, clip, start: float, placement, times: np.ndarray,
+                 block: int = 256):
+        self.skinner = ctx.skinner(subject)
+        self.placement = placement
+        if len(times) == 0:   # never seen: nothing to ground or scan
+            return
+        self.pose, self.trans = sample_clip(clip.pose, clip.trans, clip.fps, start + times)
+        R, t = placement.clip_to_sensor()
+        Rs, _ = placement.mount.site_to_sensor()
+        up = Rs @ [0.0, 0.0, 1.0]
+        # Site height = up · x_sensor + mount height.
+        low = min(float(self.skinner.heights(self.pose[s:s + block], self.trans[s:s + block], up, R, t).min())
+                  for s in range(0, len(times), block)) + placement.mount.height
+        self.placement = dataclasses.replace(placement, t=placement.t - [0.0, 0.0, low])
+        self.R, self.t = self.placement.clip_to_sensor()
+
+    def vertices(self, rows: slice) -> np.ndarray:
+        """(V, K, 3) float32 vertices at the times `rows`."""
+        return self.skinner.vertices(self.pose[rows], self.trans[rows], self.R, self.t)
 
 
 def _firing_windows(sensor, pelvis_start: np.ndarray, pelvis_end: np.ndarray, reach: float) -> np.ndarray:
@@ -322,20 +337,22 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     windows = _firing_windows(ctx.sensor, pelvis @ R0.T + t0, ends @ R0.T + t0, reach)
     seen = np.flatnonzero(np.isfinite(windows[:, 0]))
     key_times = (starts[seen, None] + windows[seen]).ravel()
-    verts, placement = _skin_placed(ctx, clip, start, key_times, betas, placement)
+    body = _Posed(ctx, subject, clip, start, placement, key_times)
+    placement = body.placement
     subject_xy = placement.site_points(pelvis)[:, :2]
     mid_times = key_times.reshape(-1, 2).mean(axis=1)
 
-    others: list[np.ndarray] = []   # vertices (len(seen), V, 3) of each other person, mid-window
+    others: list[_Posed] = []   # other people, at the middle of each seen frame's window
     lo, hi = cfg.scene.others.count
     for _ in range(int(g_others.integers(lo, hi + 1))):
         o_clip, o_start = _draw_clip(ctx, g_others, seconds)
-        o_betas = ctx.subject_betas[int(g_others.integers(cfg.subjects.count))]
+        o_subject = int(g_others.integers(cfg.subjects.count))
+        o_betas = ctx.subject_betas[o_subject]
         o_pose, o_trans = sample_clip(o_clip.pose, o_clip.trans, o_clip.fps, o_start + starts)
         o_pl = place_other(cfg.scene.others, cfg.scene.placement, placement, subject_xy,
                            o_trans + ctx.body.rest_joints(o_betas)[0], 0.0, o_pose[0, :3], g_others)
         if o_pl is not None and len(seen):
-            others.append(_skin_placed(ctx, o_clip, o_start, mid_times, o_betas, o_pl)[0])
+            others.append(_Posed(ctx, o_subject, o_clip, o_start, o_pl, mid_times))
 
     static = [to_sensor(m, mount) for m in ctx.static_site]
     Rs, _ = mount.site_to_sensor()
@@ -344,26 +361,30 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     pelvis_sensor = pelvis @ R.T + t
     frame_seeds = g_scan.integers(0, 2 ** 63, n)
     static_extras = [(m.vertices, m.faces) for m in static]
+    faces = ctx.body.faces
     # The subject is the one deformable mesh (refit per frame); other people join the
     # static meshes, which needs a new scene per frame.
-    scanner = None if others else Scanner(ctx.body.faces, ctx.body.num_vertices, static_extras)
+    scanner = None if others else Scanner(faces, ctx.body.num_vertices, static_extras)
 
     offsets = np.full(n, 0.0 if cfg.label_time == "start" else 0.5 * period)
     empty = np.zeros(0)
     crops = [{"points": np.zeros((0, 3)), "ring": empty, "time": empty, "intensity": empty, "label": empty}] * n
-    for j, k in enumerate(seen):
-        if others:
-            scanner = Scanner(ctx.body.faces, ctx.body.num_vertices,
-                              static_extras + [(v[j], ctx.body.faces) for v in others])
-        scan = scanner.scan(ctx.sensor, verts[2 * j:2 * j + 2], noise=ctx.noise, seed=int(frame_seeds[k]),
-                            times=windows[k], frame_index=int(k))
-        on_body = scan.label == 0
-        if cfg.label_time == "hit" and on_body.any():
-            offsets[k] = float(scan.time[on_body].mean())
-        idx = crop_person(scan.points, scan.label, cfg.crop, expected=pelvis_sensor[k],
-                          ground=ground_plane, gen=g_crop)
-        crops[k] = {"points": scan.points[idx], "ring": scan.ring[idx], "time": scan.time[idx],
-                    "intensity": scan.intensity[idx], "label": scan.label[idx]}
+    block = 64
+    for b0 in range(0, len(seen), block):
+        verts = body.vertices(slice(2 * b0, 2 * (b0 + block)))
+        o_verts = [o.vertices(slice(b0, b0 + block)) for o in others]
+        for j, k in enumerate(seen[b0:b0 + block]):
+            if others:
+                scanner = Scanner(faces, ctx.body.num_vertices, static_extras + [(v[:, j], faces) for v in o_verts])
+            scan = scanner.scan(ctx.sensor, verts[:, 2 * j:2 * j + 2].transpose(1, 0, 2), noise=ctx.noise,
+                                seed=int(frame_seeds[k]), times=windows[k], frame_index=int(k))
+            on_body = scan.label == 0
+            if cfg.label_time == "hit" and on_body.any():
+                offsets[k] = float(scan.time[on_body].mean())
+            idx = crop_person(scan.points, scan.label, cfg.crop, expected=pelvis_sensor[k],
+                              ground=ground_plane, gen=g_crop)
+            crops[k] = {"points": scan.points[idx], "ring": scan.ring[idx], "time": scan.time[idx],
+                        "intensity": scan.intensity[idx], "label": scan.label[idx]}
 
     # Labels: the pose when the sweep passed over the subject, in the LiDAR frame.
     pose_c, trans_c = sample_clip(clip.pose, clip.trans, clip.fps, start + starts + offsets)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from lidarcap.errors import InputError
+from motions import lbs
 from motions.mjcf import WORLD_FROM_SMPL
 from motions.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle,
                                quaternion_slerp, quaternion_to_axis_angle)
@@ -68,8 +69,13 @@ def transform_smpl(pose: np.ndarray, trans: np.ndarray, root_joint: np.ndarray,
 
 
 def official_full_joints(body, pose: np.ndarray) -> np.ndarray:
-    """`full_joints` as the official dump writes them: SMPL(pose, β = 0) joints, no trans."""
-    return body.forward(pose).joints
+    """`full_joints` as the official dump writes them: SMPL(pose, β = 0) joints, no trans.
+
+    The posed skeleton (body.forward(pose).joints), computed without skinning any vertex.
+    """
+    rot = lbs.pose_to_rotmats(np.asarray(pose, dtype=np.float64).reshape(-1, 72))
+    rest = np.broadcast_to(body.rest_joints(), rot.shape[:2] + (3,))
+    return lbs.chain_transforms(rot, np.ascontiguousarray(rest), body.parents)[..., :3, 3].copy()
 
 
 def facing_yaw(root_pose: np.ndarray) -> float:

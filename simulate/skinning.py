@@ -1,0 +1,88 @@
+"""Skinning many frames of one subject at once, as a single matrix product.
+
+With β fixed and no pose correctives, each posed vertex is linear in the 3×4
+skinning transforms A_j of the frame: v = Σ_j w_vj A_j [x_v; 1]. Precomputing
+Q[v, (j, d)] = w_vj [x_v; 1]_d turns a batch of frames into one GEMM,
+Q (V, 4J) @ A (4J, 3T), several times faster than per-vertex blending. A rigid
+map applied afterwards (clip world → sensor) and the translation are folded into
+the A_j; one more column of Q, 1 − Σ_j w_vj, keeps that exact for weights that
+do not sum to one exactly. Models with pose correctives (real SMPL) fall back to
+`body.forward`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from motions import lbs
+
+
+class FixedShapeSkinner:
+    """Posed vertices of `body` with shape `betas` for batches of poses."""
+
+    def __init__(self, body, betas: np.ndarray | None = None, dtype=np.float32):
+        self.body = body
+        self.betas = np.zeros(body.num_betas) if betas is None else np.asarray(betas, dtype=np.float64)
+        d = body.data
+        self.num_vertices = d.num_vertices
+        self.exact = bool(np.any(d.posedirs))
+        shaped = lbs.shaped_template(d.v_template, d.shapedirs, np.pad(self.betas, (0, d.num_betas - len(self.betas))))
+        self.rest_joints = d.J_regressor @ shaped
+        self.parents = d.parents
+        self.dtype = dtype
+        if not self.exact:
+            x = np.concatenate([shaped, np.ones((len(shaped), 1))], axis=1)           # (V, 4)
+            q = (d.weights[:, :, None] * x[:, None, :]).reshape(len(shaped), -1)
+            self.Q = np.concatenate([q, 1.0 - d.weights.sum(axis=1, keepdims=True)], axis=1).astype(dtype)
+
+    def transforms(self, pose: np.ndarray) -> np.ndarray:
+        """Skinning transforms A (T, J, 3, 4) = G_j · [I | −J_j]."""
+        rot = lbs.pose_to_rotmats(np.asarray(pose, dtype=np.float64).reshape(-1, 72))
+        J = np.broadcast_to(self.rest_joints, rot.shape[:2] + (3,))
+        G = lbs.chain_transforms(rot, np.ascontiguousarray(J), self.parents)
+        A = G[..., :3, :].copy()
+        A[..., :, 3] -= np.einsum("tjab,jb->tja", G[..., :3, :3], self.rest_joints)
+        return A
+
+    def _placed(self, pose: np.ndarray, trans: np.ndarray, R, t) -> tuple[np.ndarray, np.ndarray]:
+        """A_j with the translation and the rigid map folded in (T, J, 3, 4), and the shift (T, 3)."""
+        pose = np.asarray(pose, dtype=np.float64).reshape(-1, 72)
+        trans = np.asarray(trans, dtype=np.float64).reshape(-1, 3)
+        R = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
+        t = np.zeros(3) if t is None else np.asarray(t, dtype=np.float64)
+        A = np.einsum("ab,tjbd->tjad", R, self.transforms(pose))
+        shift = trans @ R.T + t
+        A[..., 3] += shift[:, None, :]
+        return A, shift
+
+    def heights(self, pose: np.ndarray, trans: np.ndarray, axis: np.ndarray, R: np.ndarray | None = None,
+                t: np.ndarray | None = None) -> np.ndarray:
+        """(V, T) coordinates of the mapped vertices along `axis`, at a third of the cost of `vertices`."""
+        axis = np.asarray(axis, dtype=np.float64)
+        if self.exact:
+            return self.vertices(pose, trans, R, t) @ axis.astype(self.dtype)
+        A, shift = self._placed(pose, trans, R, t)
+        T, J = A.shape[:2]
+        M = np.empty((J * 4 + 1, T), dtype=self.dtype)
+        M[:-1] = np.einsum("c,tjcd->jdt", axis, A).reshape(J * 4, T)
+        M[-1] = shift @ axis
+        return self.Q @ M
+
+    def vertices(self, pose: np.ndarray, trans: np.ndarray, R: np.ndarray | None = None,
+                 t: np.ndarray | None = None) -> np.ndarray:
+        """(V, T, 3) vertices of SMPL(pose, β) + trans, mapped by x ↦ R x + t.
+
+        Vertex-major output: frame k is `out[:, k]`; this is the GEMM's natural layout.
+        """
+        if self.exact:
+            R = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
+            t = np.zeros(3) if t is None else np.asarray(t, dtype=np.float64)
+            v = self.body.forward(pose, self.betas, trans).vertices @ R.T + t
+            return np.ascontiguousarray(v.transpose(1, 0, 2)).astype(self.dtype)
+        A, shift = self._placed(pose, trans, R, t)
+        T, J = A.shape[:2]
+        M = np.empty((J * 4 + 1, T * 3), dtype=self.dtype)     # rows (j, d) then the residual; columns (t, c)
+        M[:-1] = A.transpose(1, 3, 0, 2).reshape(J * 4, T * 3)
+        M[-1] = shift.ravel()
+        return (self.Q @ M).reshape(self.num_vertices, T, 3)
+
