@@ -67,18 +67,22 @@ def _load(args: argparse.Namespace, body):
 def _summary(report: dict) -> str:
     cfg = report["config"]
     mark = lambda c: "PASS" if c["passed"] else "FAIL"  # noqa: E731
-    g, s, p, j = (report[k] for k in ("ground_penetration", "foot_skating", "self_penetration", "joint_limits"))
+    g, c, s, p, j = (report[k] for k in ("ground_penetration", "ground_contact", "foot_skating",
+                                          "self_penetration", "joint_limits"))
     lines = [f"clip: {report['clip']} ({report['frames']} frames at {report['fps']:g} fps)",
              f"  ground penetration  {mark(g)}  lowest vertex {g['min_height_m']:+.3f} m at frame "
              f"{g['worst_frame']} (tolerance {cfg['ground_tolerance']} m)",
-             f"  foot skating        {mark(s)}  {100 * s['skating_fraction']:.1f}% of {s['contact_frames']} "
-             f"contact foot-frames above {cfg['skate_speed']} m/s (allowed {100 * cfg['skate_fraction']:.0f}%); "
+             f"  ground contact      {mark(c)}  median lowest vertex {c['median_lowest_height_m']:.3f} m "
+             f"(tolerance {cfg['float_tolerance']} m); grounded in {100 * c['grounded_fraction']:.0f}% of frames",
+             f"  foot skating        {mark(s)}  {100 * s['skating_fraction']:.1f}% of {s['stance_frames']} "
+             f"stance foot-frames above {cfg['skate_speed']} m/s (allowed {100 * cfg['skate_fraction']:.0f}%); "
              f"max {s['max_speed_m_s']:.2f} m/s"]
     if p["passed"]:
-        lines.append(f"  self-penetration    PASS  no capsule overlap deeper than {cfg['penetration_depth']} m")
+        lines.append(f"  self-penetration    PASS  no capsule axis more than {cfg['core_depth']} m inside another")
     else:
-        lines.append(f"  self-penetration    FAIL  {p['frames']} frames; deepest {p['max_depth_m']:.3f} m "
-                     f"({p['worst_pair']}) at frame {p['worst_frame']}")
+        lines.append(f"  self-penetration    FAIL  {p['frames']} frames; {p['worst_pair']} axis "
+                     f"{p['max_core_depth_m']:.3f} m inside at frame {p['worst_frame']} "
+                     f"(allowed {cfg['core_depth']} m)")
     if j["passed"]:
         lines.append(f"  joint limits        PASS  every joint within its range + {cfg['joint_limit_margin']}°")
     else:

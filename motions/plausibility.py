@@ -1,10 +1,12 @@
 """Per-clip plausibility report: is this motion something a body could do?
 
-Four checks, each with a threshold in `PlausibilityConfig`:
+Five checks, each with a threshold in `PlausibilityConfig`:
 - ground penetration: the lowest posed vertex below the ground plane y = 0;
+- ground contact: a body that hovers above the ground most of the clip;
 - foot skating: horizontal speed of foot vertices while they touch the ground;
 - self-penetration: MuJoCo capsule contacts between bones that are neither
-  parent and child nor already touching in the rest pose (motions.mjcf);
+  parent and child nor already touching in the rest pose (motions.mjcf), deep
+  enough that the thinner capsule's axis is inside the thicker capsule;
 - joint limits: each SMPL joint's swing–twist angles against `mjcf.JOINT_LIMITS`.
 The report is a JSON-ready dict with a `passed` verdict and one entry per check.
 """
@@ -32,14 +34,18 @@ class PlausibilityConfig:
 
     # Lowest vertex may dip this far below y = 0 (skinning and grounding noise).
     ground_tolerance: float = field(default=0.02, metadata=rng(0.0, 0.5))
+    # The median frame's lowest vertex may hover this high (jumps lift it only for a while).
+    float_tolerance: float = field(default=0.05, metadata=rng(0.0, 10.0))
     # A foot vertex below this height (m) is in contact with the ground.
     contact_height: float = field(default=0.03, metadata=rng(0.001, 0.5))
-    # Horizontal speed (m/s) of a foot's contact vertices that counts as skating ...
+    # Horizontal speed (m/s) of a foot's stance vertices that counts as skating ...
     skate_speed: float = field(default=0.3, metadata=rng(0.0, 10.0, lo_open=True))
-    # ... and the share of contact frames allowed above it (heel strike and toe-off blur it).
+    # ... and the share of stance foot-frames allowed above it.
     skate_fraction: float = field(default=0.1, metadata=rng(0.0, 1.0))
-    # Capsule overlap (m) beyond which two bones interpenetrate.
-    penetration_depth: float = field(default=0.03, metadata=rng(0.0, 1.0))
+    # How far (m) the thinner capsule's axis may reach inside the thicker capsule. Capsules
+    # only approximate the flesh, so touching parts (hand on thigh, thigh on belly in a
+    # crouch) overlap by up to about the thinner radius; a limb inside another goes deeper.
+    core_depth: float = field(default=0.025, metadata=rng(0.0, 1.0))
     # Degrees allowed beyond the anatomical ranges in mjcf.JOINT_LIMITS.
     joint_limit_margin: float = field(default=15.0, metadata=rng(0.0, 180.0))
     # Capsule radius: this percentile of the owned vertices' distance to the bone axis.
@@ -50,30 +56,39 @@ def _ground(lowest: np.ndarray, cfg: PlausibilityConfig) -> dict:
     worst = int(np.argmin(lowest))
     below = lowest < -cfg.ground_tolerance
     return {"passed": bool(not below.any()), "min_height_m": float(lowest[worst]), "worst_frame": worst,
-            "frames_below": int(below.sum()), "max_lowest_height_m": float(lowest.max())}
+            "frames_below": int(below.sum())}
+
+
+def _ground_contact(lowest: np.ndarray, cfg: PlausibilityConfig) -> dict:
+    median = float(np.median(lowest))
+    return {"passed": median <= cfg.float_tolerance, "median_lowest_height_m": median,
+            "max_lowest_height_m": float(lowest.max()),
+            "grounded_fraction": float(np.mean(lowest < cfg.contact_height))}
 
 
 def _skating(foot_paths: dict[str, np.ndarray], fps: float, cfg: PlausibilityConfig) -> dict:
     """foot_paths[side]: (T, n, 3) positions of that foot's vertices."""
     speeds, where = [], []
     for side, p in foot_paths.items():
-        if len(p) < 2:
+        if len(p) < 3:
             continue
         touching = p[..., 1] < cfg.contact_height
-        both = touching[1:] & touching[:-1]                     # in contact across the step
-        step = np.linalg.norm((p[1:] - p[:-1])[..., [0, 2]], axis=-1) * fps
-        for t in np.flatnonzero(both.any(axis=1)):
-            # The median over the touching vertices: a rolling foot has some still, some lifting.
-            speeds.append(float(np.median(step[t][both[t]])))
-            where.append((side, int(t)))
+        # A vertex in stance touches the frame before and after too; heel strike and
+        # toe-off, when a vertex is still arriving or already leaving, are left out.
+        stance = touching[:-2] & touching[1:-1] & touching[2:]             # frames 1 .. T-2
+        speed = np.linalg.norm((p[2:] - p[:-2])[..., [0, 2]], axis=-1) * (fps / 2)
+        for i in np.flatnonzero(stance.any(axis=1)):
+            # The median over the stance vertices: a rolling foot has some still, some lifting.
+            speeds.append(float(np.median(speed[i][stance[i]])))
+            where.append((side, int(i) + 1))
     if not speeds:
-        return {"passed": True, "contact_frames": 0, "skating_frames": 0, "skating_fraction": 0.0,
+        return {"passed": True, "stance_frames": 0, "skating_frames": 0, "skating_fraction": 0.0,
                 "median_speed_m_s": 0.0, "max_speed_m_s": 0.0, "worst": None}
     speeds = np.array(speeds)
     fast = speeds > cfg.skate_speed
     i = int(np.argmax(speeds))
     fraction = float(fast.mean())
-    return {"passed": bool(fraction <= cfg.skate_fraction), "contact_frames": int(len(speeds)),
+    return {"passed": bool(fraction <= cfg.skate_fraction), "stance_frames": int(len(speeds)),
             "skating_frames": int(fast.sum()), "skating_fraction": fraction,
             "median_speed_m_s": float(np.median(speeds)), "max_speed_m_s": float(speeds[i]),
             "worst": {"foot": where[i][0], "frame": where[i][1]}}
@@ -83,22 +98,26 @@ def _self_penetration(humanoid: Humanoid, qpos: np.ndarray, cfg: PlausibilityCon
     import mujoco
     model = humanoid.model
     data = mujoco.MjData(model)
-    pairs: dict[str, float] = {}
-    frames, worst = 0, (0.0, None, None)
+    radius = {SMPL_JOINT_NAMES[c.joint]: c.radius for c in humanoid.capsules}
+    pairs: dict[str, dict] = {}
+    frames, worst = 0, (0.0, None, None, 0.0)
     for t in range(qpos.shape[0]):
         data.qpos[:] = qpos[t]
         deep = False
         for a, b, depth in contact_pairs(model, data):
-            if depth <= cfg.penetration_depth:
+            core = depth - min(radius[a], radius[b])  # the thinner axis's depth inside the thicker capsule
+            if core <= cfg.core_depth:
                 continue
             deep = True
             key = f"{a}|{b}"
-            pairs[key] = max(pairs.get(key, 0.0), depth)
-            if depth > worst[0]:
-                worst = (depth, t, key)
+            if core > pairs.get(key, {}).get("core_depth_m", -1.0):
+                pairs[key] = {"core_depth_m": core, "depth_m": depth, "frame": t}
+            if core > worst[0]:
+                worst = (core, t, key, depth)
         frames += deep
-    return {"passed": frames == 0, "frames": frames, "max_depth_m": worst[0], "worst_frame": worst[1],
-            "worst_pair": worst[2], "pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1])),
+    return {"passed": frames == 0, "frames": frames, "max_core_depth_m": worst[0], "depth_m": worst[3],
+            "worst_frame": worst[1], "worst_pair": worst[2],
+            "pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1]["core_depth_m"])),
             "excluded_rest_pairs": ["|".join(p) for p in humanoid.excluded_pairs]}
 
 
@@ -162,8 +181,10 @@ def plausibility_report(body, clip, config: PlausibilityConfig | None = None,
         lowest.append(verts[..., 1].min(axis=1))
         for side, idx in feet.items():
             paths[side].append(verts[:, idx])
+    lowest = np.concatenate(lowest)
     checks = {
-        "ground_penetration": _ground(np.concatenate(lowest), cfg),
+        "ground_penetration": _ground(lowest, cfg),
+        "ground_contact": _ground_contact(lowest, cfg),
         "foot_skating": _skating({s: np.concatenate(p) for s, p in paths.items()}, clip.fps, cfg),
         "self_penetration": _self_penetration(humanoid, clip_qpos(humanoid, clip.pose, clip.trans), cfg),
         "joint_limits": _joint_limits(clip.pose, cfg),

@@ -57,7 +57,7 @@ def test_neutral_standing_passes(body, humanoid):
     r = check(body, humanoid, standing(body))
     assert r["passed"], r
     assert abs(r["ground_penetration"]["min_height_m"]) < 1e-9
-    assert r["foot_skating"]["contact_frames"] > 0 and r["foot_skating"]["max_speed_m_s"] < 1e-9
+    assert r["foot_skating"]["stance_frames"] > 0 and r["foot_skating"]["max_speed_m_s"] < 1e-9
 
 
 def test_sunk_clip_reports_ground_penetration(body, humanoid):
@@ -69,6 +69,16 @@ def test_sunk_clip_reports_ground_penetration(body, humanoid):
     assert g["min_height_m"] == pytest.approx(-0.10, abs=1e-9)
     assert g["frames_below"] == clip.num_frames
     assert r["foot_skating"]["passed"] and r["self_penetration"]["passed"] and r["joint_limits"]["passed"]
+    assert r["ground_contact"]["passed"]
+
+
+def test_hovering_clip_reports_lost_ground_contact(body, humanoid):
+    clip = standing(body)
+    r = check(body, humanoid, clip.replace(trans=clip.trans + [0.0, 0.08, 0.0]))
+    c = r["ground_contact"]
+    assert not c["passed"] and not r["passed"]
+    assert c["median_lowest_height_m"] == pytest.approx(0.08, abs=1e-9) and c["grounded_fraction"] == 0.0
+    assert r["ground_penetration"]["passed"]
 
 
 def test_sliding_stance_foot_reports_skating(body, humanoid):
@@ -129,12 +139,15 @@ def test_arm_through_torso_reports_self_penetration(body, humanoid):
     a, b = sp["worst_pair"].split("|")
     assert a in ("pelvis", "spine1", "spine2", "spine3") and b in ("left_shoulder", "left_elbow"), sp
     assert sp["frames"] < T  # it starts hanging freely at the side
-    # MuJoCo's depth equals r1 + r2 − (axis distance), computed here from the fitted capsules.
+    # MuJoCo's depth equals r1 + r2 − (axis distance), computed here from the fitted capsules;
+    # the thinner axis is then r_thick − (axis distance) inside the thicker capsule.
     t = sp["worst_frame"]
     p0, p1, ra = world_capsule(body, humanoid, pose[t], clip.trans[t], a)
     q0, q1, rb = world_capsule(body, humanoid, pose[t], clip.trans[t], b)
-    assert sp["max_depth_m"] == pytest.approx(ra + rb - segment_distance(p0, p1, q0, q1), abs=1e-3)
-    assert sp["max_depth_m"] > 0.05
+    dist = segment_distance(p0, p1, q0, q1)
+    assert sp["depth_m"] == pytest.approx(ra + rb - dist, abs=1e-3)
+    assert sp["max_core_depth_m"] == pytest.approx(max(ra, rb) - dist, abs=1e-3)
+    assert sp["max_core_depth_m"] > 0.05
 
 
 def test_backward_knee_reports_joint_limit(body, humanoid):
@@ -199,3 +212,19 @@ def test_cli_check_writes_report_and_imu(body, tmp_path, capsys):
 
     assert main(["motions", "check", "no-such-kind", "--body", str(body_path)]) == 2
     assert "no-such-kind" in capsys.readouterr().err
+
+
+def test_touching_capsules_are_not_penetration(body, humanoid):
+    import mujoco
+    from motions.mjcf import clip_qpos, contact_pairs
+    clip = standing(body)
+    pose = clip.pose.copy()
+    # Arms hanging straight down brush the chest capsule: a contact, but shallow.
+    set_joint(pose, "left_shoulder", [0.0, 0.0, -np.pi / 2])
+    set_joint(pose, "right_shoulder", [0.0, 0.0, np.pi / 2])
+    clip = clip.replace(pose=pose)
+    data = mujoco.MjData(humanoid.model)
+    data.qpos[:] = clip_qpos(humanoid, pose[:1], clip.trans[:1])[0]
+    touching = contact_pairs(humanoid.model, data)
+    assert any({a, b} == {"spine3", "left_shoulder"} and depth > 0 for a, b, depth in touching), touching
+    assert check(body, humanoid, clip)["self_penetration"]["passed"]
