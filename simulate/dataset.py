@@ -52,7 +52,7 @@ class MotionConfig:
     clips: list[Path] = field(default_factory=list)
     # One weight per kind, then per clip file; empty = all equal.
     weights: list[float] = field(default_factory=list, metadata=rng(0.0, None))
-    # Keyword arguments for make_clip, per kind.
+    # Keyword arguments for make_clip, per kind; [low, high] is drawn uniformly per clip.
     style: dict[str, dict[str, Any]] = field(default_factory=dict)
     # Frame rate of generated clips (frames are interpolated to the sensor's sweep times).
     fps: float = field(default=30.0, metadata=rng(1.0, 1000.0))
@@ -67,6 +67,14 @@ class MotionConfig:
         unknown = set(self.style) - set(self.kinds)
         if unknown:
             raise ConfigError(f"key 'style': {sorted(unknown)} are not in 'kinds'")
+        for kind, style in self.style.items():
+            for key, value in style.items():
+                if key in ("body", "betas"):
+                    raise ConfigError(f"key 'style.{kind}.{key}': set by the simulator (the config's "
+                                      "body and each subject's betas)")
+                if isinstance(value, list) and (len(value) != 2 or not all(
+                        isinstance(x, (int, float)) and not isinstance(x, bool) for x in value) or value[0] > value[1]):
+                    raise ConfigError(f"key 'style.{kind}.{key}': expected a value or [low, high], got {value}")
 
 
 @dataclass
@@ -241,8 +249,16 @@ class Context:
 
 # ------------------------------------------------------------------ one sequence
 
-def _draw_clip(ctx: Context, gen: np.random.Generator, seconds: float):
-    """(clip, start time) covering `seconds`: a generated kind or a window of a clip file."""
+def _draw_style(style: dict[str, Any], gen: np.random.Generator) -> dict[str, Any]:
+    """A [low, high] style value is drawn uniformly per clip; anything else is used as given."""
+    return {k: float(gen.uniform(v[0], v[1])) if isinstance(v, list) else v for k, v in sorted(style.items())}
+
+
+def _draw_clip(ctx: Context, gen: np.random.Generator, seconds: float, betas: np.ndarray):
+    """(clip, start time) for about `seconds` of motion: a generated kind or a window of a clip file.
+
+    The clip may be shorter than asked (a short recording); callers shorten the sequence.
+    """
     m = ctx.cfg.motions
     options = list(m.kinds) + list(m.clips)
     w = np.asarray(m.weights or [1.0] * len(options), dtype=np.float64)
@@ -251,15 +267,13 @@ def _draw_clip(ctx: Context, gen: np.random.Generator, seconds: float):
     if k < len(m.kinds):
         from motions.library import make_clip
         kind = m.kinds[k]
-        # One frame of slack past the last sweep so interpolation never runs off the end.
-        clip = make_clip(kind, seconds + 2.0 / m.fps, m.fps, clip_seed, **m.style.get(kind, {}))
+        style = _draw_style(m.style.get(kind, {}), gen)
+        # Two frames of slack past the last sweep so interpolation never runs off the end;
+        # the feet are solved on this subject's skeleton.
+        clip = make_clip(kind, seconds + 2.0 / m.fps, m.fps, clip_seed, body=ctx.body, betas=betas, **style)
         return clip, 0.0
     clip = ctx.clip_file(Path(options[k]))
-    spare = clip.duration - seconds
-    if spare < 0:
-        raise InputError(f"{options[k]}: the clip lasts {clip.duration:.2f} s; a sequence needs {seconds:.2f} s "
-                         "(shorten train/test.frames or use a longer clip)")
-    return clip, float(gen.uniform(0.0, spare))
+    return clip, float(gen.uniform(0.0, max(0.0, clip.duration - seconds)))
 
 
 class _Posed:
@@ -318,9 +332,15 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     betas = ctx.subject_betas[subject]
     period = ctx.frame_period
     n = plan.frames
+    seconds = (n - 1) / ctx.fps + period
+    clip, start = _draw_clip(ctx, g_motion, seconds, betas)
+    # A recording shorter than asked gives a shorter sequence.
+    n = min(n, int(np.floor((clip.duration - start - period) * ctx.fps + 1e-9)) + 1)
+    if n < 1:
+        raise InputError(f"{clip.source or clip.kind}: the clip lasts {clip.duration:.2f} s, shorter than "
+                         f"one {period:.3f} s sweep")
     starts = np.arange(n) / ctx.fps
     seconds = starts[-1] + period
-    clip, start = _draw_clip(ctx, g_motion, seconds)
     j0 = ctx.body.rest_joints(betas)[0]
 
     mount = draw_mount(cfg.scene.mount, g_place)
@@ -345,9 +365,11 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     others: list[_Posed] = []   # other people, at the middle of each seen frame's window
     lo, hi = cfg.scene.others.count
     for _ in range(int(g_others.integers(lo, hi + 1))):
-        o_clip, o_start = _draw_clip(ctx, g_others, seconds)
         o_subject = int(g_others.integers(cfg.subjects.count))
         o_betas = ctx.subject_betas[o_subject]
+        o_clip, o_start = _draw_clip(ctx, g_others, seconds, o_betas)
+        if o_clip.duration - o_start < seconds:
+            continue   # too short a recording to walk through the whole sequence
         o_pose, o_trans = sample_clip(o_clip.pose, o_clip.trans, o_clip.fps, o_start + starts)
         o_pl = place_other(cfg.scene.others, cfg.scene.placement, placement, subject_xy,
                            o_trans + ctx.body.rest_joints(o_betas)[0], 0.0, o_pose[0, :3], g_others)

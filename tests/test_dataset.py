@@ -291,8 +291,17 @@ def test_config_errors(assets, tmp_path):
     with pytest.raises(InputError, match="--shard"):
         dataset.parse_shard("3/2")
     assert dataset.parse_shard("1/4") == (1, 4)
-    with pytest.raises(InputError, match="lasts"):
-        generate(_cfg(assets, **{"train.frames": 500}), tmp_path / "long", progress=False)
+    with pytest.raises(ConfigError, match="style.walking.body"):
+        _cfg(assets, **{"motions.kinds": ["walking"], "motions.style": {"walking": {"body": "free"}}})
+    with pytest.raises(ConfigError, match=r"low, high"):
+        _cfg(assets, **{"motions.kinds": ["walking"], "motions.style": {"walking": {"speed": [2, 1]}}})
+
+
+def test_a_short_recording_shortens_the_sequence(assets, tmp_path):
+    # The 240-frame 30 fps clip lasts 7.97 s: sweeps fit up to floor((7.97 - 0.1) * 10) + 1 = 79 frames.
+    cfg = _cfg(assets, **{"train.frames": 500, "train.sequences": 1, "test.sequences": 0})
+    summary = generate(cfg, tmp_path / "long", progress=False)
+    assert summary["splits"]["train"]["frames"] == 79
 
 
 def test_cli_simulate_and_merge(assets, tmp_path, capsys):
