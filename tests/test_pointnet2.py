@@ -5,24 +5,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from tests.model_fixtures import human_like_clouds, one_torch_thread  # noqa: F401
 from train.pointnet2 import (PointNet2Encoder, PointNetEncoder, SetAbstraction, ball_query,
                              farthest_point_sample, gather_points, group)
-
-
-def _human_like_clouds(b, n_out=512, seed=0):
-    """Clouds padded to 512 by the official repeat rule, so they hold many duplicates."""
-    rng = np.random.default_rng(seed)
-    clouds = []
-    for _ in range(b):
-        n = int(rng.integers(30, 450))
-        p = rng.normal(size=(n, 3)) * [0.15, 0.12, 0.45]
-        if n < n_out:
-            rep = np.repeat(p, n_out // n, axis=0)
-            p = np.concatenate([rep, rep[: n_out % n]])
-        else:
-            p = p[rng.integers(0, n, n_out)]
-        clouds.append(p)
-    return np.stack(clouds)
 
 
 def _naive_fps(points, npoint, start=0):
@@ -44,14 +29,14 @@ def _naive_ball_query(points, centres, radius, nsample):
 
 
 def test_fps_matches_naive_numpy_with_duplicates():
-    clouds = _human_like_clouds(6)
+    clouds = human_like_clouds(6)
     idx = farthest_point_sample(torch.tensor(clouds, dtype=torch.float32), 256).numpy()
     for b in range(len(clouds)):
         assert idx[b].tolist() == _naive_fps(clouds[b].astype(np.float32).astype(np.float64), 256)
 
 
 def test_fps_seeded_start():
-    clouds = _human_like_clouds(4, seed=1)
+    clouds = human_like_clouds(4, seed=1)
     g = torch.Generator().manual_seed(7)
     starts = torch.randint(512, (4, 1), generator=torch.Generator().manual_seed(7))[:, 0].tolist()
     idx = farthest_point_sample(torch.tensor(clouds, dtype=torch.float32), 64, generator=g).numpy()
@@ -71,7 +56,7 @@ def test_fps_picks_extremes_on_a_line():
 
 def test_ball_query_matches_brute_force():
     # 20 clouds: more than one CPU chunk, so the chunked path is exercised.
-    clouds = _human_like_clouds(20, seed=2)
+    clouds = human_like_clouds(20, seed=2)
     pts = torch.tensor(clouds, dtype=torch.float32)
     centres = gather_points(pts, farthest_point_sample(pts, 256))
     for radius, nsample in [(0.2, 32), (0.4, 32), (0.05, 8)]:
@@ -136,7 +121,7 @@ def _plain_sa(sa, xyz, feats, training):
 @pytest.mark.parametrize("training", [True, False])
 def test_set_abstraction_equals_plain_grouped_mlp(training):
     torch.manual_seed(0)
-    pts = torch.tensor(_human_like_clouds(6, seed=3), dtype=torch.float32)
+    pts = torch.tensor(human_like_clouds(6, seed=3), dtype=torch.float32)
     sa1 = SetAbstraction(0, [16, 16, 32], npoint=64, radius=0.2, nsample=32)
     sa2 = SetAbstraction(32, [32, 64], npoint=32, radius=0.4, nsample=16)
     sa3 = SetAbstraction(64, [64, 128])
@@ -162,7 +147,7 @@ def test_eval_chunking_does_not_change_the_result(monkeypatch):
     import train.pointnet2 as p2
     torch.manual_seed(0)
     enc = PointNet2Encoder().eval()
-    pts = torch.tensor(_human_like_clouds(5, seed=4), dtype=torch.float32)
+    pts = torch.tensor(human_like_clouds(5, seed=4), dtype=torch.float32)
     with torch.no_grad():
         chunked = enc(pts)
         monkeypatch.setattr(p2, "_CPU_EVAL_ROWS", 1 << 30)
@@ -178,7 +163,7 @@ def test_paper_encoder_shapes_and_gradients():
     assert [lin.weight.shape[1] for lin in enc.levels[0].mlp.linears] == [3, 64, 64]
     assert [lin.weight.shape[1] for lin in enc.levels[1].mlp.linears] == [131, 128, 128]
     assert [lin.weight.shape[1] for lin in enc.levels[2].mlp.linears] == [259, 256, 512]
-    pts = torch.tensor(_human_like_clouds(3, seed=5), dtype=torch.float32)
+    pts = torch.tensor(human_like_clouds(3, seed=5), dtype=torch.float32)
     out = enc(pts)
     assert out.shape == (3, 1024)
     out.square().mean().backward()
@@ -190,7 +175,7 @@ def test_paper_encoder_shapes_and_gradients():
 def test_pointnet_baseline_is_permutation_invariant():
     torch.manual_seed(0)
     enc = PointNetEncoder().eval()
-    pts = torch.tensor(_human_like_clouds(2, seed=6), dtype=torch.float32)
+    pts = torch.tensor(human_like_clouds(2, seed=6), dtype=torch.float32)
     perm = torch.randperm(512)
     with torch.no_grad():
         torch.testing.assert_close(enc(pts), enc(pts[:, perm]))

@@ -3,6 +3,7 @@
 import numpy as np
 import torch
 
+from tests.model_fixtures import one_torch_thread  # noqa: F401
 from train.stgcn import STGCN, GraphTemporalBlock, smpl_edges, spatial_adjacency
 
 # The official edge list (lidarcap.md §3.3), written out independently of SMPL_PARENTS.
