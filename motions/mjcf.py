@@ -27,6 +27,10 @@ onto SMPL's axes by hand:
   no elbow/knee side-bend, so those get a small allowance for fitting noise.
 - Left and centre joints are listed; right joints are checked as mirror images
   (x, y, z) → (x, −y, −z) of the rotation vector.
+- The shoulder's twist (humeral rotation) is measured from the arm hanging at the
+  side, where clinical rotation is measured, not from the T-pose: measured from
+  the T-pose, raising the arm forwards would read as up to 180° of twist
+  (Codman's paradox). Within 60° of straight up the twist is not checked.
 In the MJCF each ball joint gets MuJoCo's only ball limit, a cone on the total
 rotation angle, set to the box's largest swing plus its largest twist (capped at
 180°): an outer bound for anyone who simulates the model, looser than the box.
@@ -85,11 +89,16 @@ IMU_NAMES: tuple[str, ...] = tuple(s.name for s in IMU_SITES)
 
 @dataclasses.dataclass(frozen=True)
 class JointLimit:
-    """Swing–twist box in degrees; `twist_axis` (0, 1, 2) is the bone's axis among X, Y, Z."""
+    """Swing–twist box in degrees; `twist_axis` (0, 1, 2) is the bone's axis among X, Y, Z.
+
+    `twist_reference` (axis-angle, degrees) is the posture the twist is measured
+    from, when that is not the T-pose.
+    """
 
     twist_axis: int
     lo: tuple[float, float, float]
     hi: tuple[float, float, float]
+    twist_reference: tuple[float, float, float] | None = None
 
 
 # Signs in SMPL's frame (left side): hip flexion is −X, knee flexion +X, ankle
@@ -115,10 +124,10 @@ JOINT_LIMITS: dict[str, JointLimit] = {
     "head": JointLimit(1, (-35.0, -50.0, -25.0), (35.0, 50.0, 25.0)),
     # clavicle: elevation 45, depression 10, protraction/retraction 30, axial rotation 30
     "left_collar": JointLimit(0, (-30.0, -30.0, -10.0), (30.0, 30.0, 45.0)),
-    # shoulder from the T-pose: arm down −90 (adduction), overhead +90, horizontal flexion 135,
-    # horizontal extension 45 (the box reaches +90 on Y so arm-swing extension behind the body fits),
-    # internal/external rotation 70/90
-    "left_shoulder": JointLimit(0, (-90.0, -135.0, -95.0), (90.0, 90.0, 90.0)),
+    # shoulder swing from the T-pose: arm down −90 (adduction), overhead +90, horizontal flexion 135,
+    # horizontal extension 45 (the box reaches +90 on Y so arm-swing extension behind the body fits);
+    # internal/external rotation 70/90, measured from the arm hanging at the side
+    "left_shoulder": JointLimit(0, (-90.0, -135.0, -95.0), (90.0, 90.0, 90.0), twist_reference=(0.0, 0.0, -90.0)),
     # elbow: flexion 150, hyperextension 10, pronation/supination shared with the wrist
     "left_elbow": JointLimit(0, (-90.0, -150.0, -15.0), (90.0, 10.0, 15.0)),
     # wrist: flexion 80, extension 70, radial deviation 20, ulnar deviation 30

@@ -121,29 +121,45 @@ def _self_penetration(humanoid: Humanoid, qpos: np.ndarray, cfg: PlausibilityCon
             "excluded_rest_pairs": ["|".join(p) for p in humanoid.excluded_pairs]}
 
 
+# Beyond this swing away from its twist reference a bone's twist is too ill-defined to check: towards
+# the singular direction its zero depends more and more on the path the bone took (Codman's paradox).
+MAX_TWIST_SWING = 120.0
+
+
 def swing_twist_degrees(pose: np.ndarray) -> np.ndarray:
     """(T, 24, 3) degrees per joint: the twist about its bone axis and the swing's rotation vector.
 
-    Right-side joints are mirrored first, (x, y, z) → (x, −y, −z), so one table
-    of limits serves both sides. The pelvis row is left zero.
+    The swing is measured from the T-pose; the twist from the joint's
+    `twist_reference` posture (mjcf.JointLimit) and NaN where the bone has swung
+    more than MAX_TWIST_SWING from it. Right-side joints are mirrored first,
+    (x, y, z) → (x, −y, −z), so one table of limits serves both sides. The pelvis
+    row is left zero.
     """
     aa = pose.reshape(-1, NUM_JOINTS, 3).copy()
     right = np.array([n.startswith("right_") for n in SMPL_JOINT_NAMES])
     aa[:, right, 1:] *= -1.0
-    q = axis_angle_to_quaternion(aa)
     R = axis_angle_to_matrix(aa)
     out = np.zeros_like(aa)
     for j in range(1, NUM_JOINTS):
-        k = joint_limit(SMPL_JOINT_NAMES[j]).twist_axis
-        # The twist is q projected onto its bone axis; the swing is what remains, R·R_twistᵀ.
-        twist = 2.0 * np.arctan2(q[:, j, 1 + k], q[:, j, 0])
-        twist = (twist + np.pi) % (2 * np.pi) - np.pi
-        twist_vec = np.zeros((len(q), 3))
-        twist_vec[:, k] = twist
-        swing = matrix_to_axis_angle(R[:, j] @ np.swapaxes(axis_angle_to_matrix(twist_vec), -1, -2))
-        swing[:, k] = twist
+        lim = joint_limit(SMPL_JOINT_NAMES[j])
+        k = lim.twist_axis
+        e = np.eye(3)[k]
+        # R = swing · twist, the twist (about the bone) applied first.
+        swing = matrix_to_axis_angle(R[:, j] @ axis_angle_to_matrix(-np.outer(_twist(R[:, j], e), e)))
+        ref = axis_angle_to_matrix(np.deg2rad(np.asarray(lim.twist_reference or (0.0, 0.0, 0.0))))
+        axis = ref @ e                                            # the bone's axis in the twist reference
+        twist = _twist(R[:, j] @ ref.T, axis)
+        swung = np.degrees(np.arccos(np.clip(R[:, j, :, k] @ axis, -1.0, 1.0)))
         out[:, j] = np.rad2deg(swing)
+        out[:, j, k] = np.where(swung > MAX_TWIST_SWING, np.nan, np.rad2deg(twist))
     return out
+
+
+def _twist(R: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Signed angle (T,) of the twist of rotations R (T, 3, 3) about a unit axis, in (−π, π]."""
+    q = axis_angle_to_quaternion(matrix_to_axis_angle(R))
+    twist = 2.0 * np.arctan2(q[:, 1:] @ axis, q[:, 0])
+    return (twist + np.pi) % (2 * np.pi) - np.pi
 
 
 def _joint_limits(pose: np.ndarray, cfg: PlausibilityConfig) -> dict:
@@ -153,7 +169,8 @@ def _joint_limits(pose: np.ndarray, cfg: PlausibilityConfig) -> dict:
         lim = joint_limit(SMPL_JOINT_NAMES[j])
         lo = np.asarray(lim.lo) - cfg.joint_limit_margin
         hi = np.asarray(lim.hi) + cfg.joint_limit_margin
-        excess = np.maximum(lo - angles[:, j], angles[:, j] - hi).clip(min=0.0)  # (T, 3)
+        # NaN (an unmeasurable twist) counts as within range.
+        excess = np.nan_to_num(np.maximum(lo - angles[:, j], angles[:, j] - hi), nan=0.0).clip(min=0.0)
         for axis in range(3):
             bad = excess[:, axis] > 0
             if bad.any():

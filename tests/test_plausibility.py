@@ -228,3 +228,26 @@ def test_touching_capsules_are_not_penetration(body, humanoid):
     touching = contact_pairs(humanoid.model, data)
     assert any({a, b} == {"spine3", "left_shoulder"} and depth > 0 for a, b, depth in touching), touching
     assert check(body, humanoid, clip)["self_penetration"]["passed"]
+
+
+def test_shoulder_twist_is_measured_from_the_hanging_arm(body, humanoid):
+    clip = standing(body)
+    T = clip.num_frames
+    hanging = Rotation.from_rotvec([0.0, 0.0, -np.pi / 2])
+    # Raising the hanging arm forwards to 170° (about the body's left-right axis) is no twist
+    # at all, though from the T-pose it reads as up to 170° of twist (Codman's paradox).
+    flex = Rotation.from_rotvec(np.outer(-np.deg2rad(np.linspace(0, 170, T)), [1.0, 0.0, 0.0])) * hanging
+    pose = clip.pose.copy()
+    set_joint(pose, "left_shoulder", flex.as_rotvec())
+    set_joint(pose, "right_shoulder", flex.as_rotvec() * [1.0, -1.0, -1.0])
+    angles = swing_twist_degrees(pose)
+    reachable = np.isfinite(angles[:, J["left_shoulder"], 0])
+    np.testing.assert_allclose(angles[reachable, J["left_shoulder"], 0], 0.0, atol=1e-6)
+    assert reachable.sum() > T / 2 and not reachable[-1]  # unmeasured within 60° of straight up
+    assert check(body, humanoid, clip.replace(pose=pose))["joint_limits"]["passed"]
+    # The hanging arm turned 130° about its own axis is beyond any humeral rotation.
+    pose[:, 3 * J["left_shoulder"]:3 * J["left_shoulder"] + 3] = (
+        hanging * Rotation.from_rotvec([np.deg2rad(130), 0.0, 0.0])).as_rotvec()
+    worst = check(body, humanoid, clip.replace(pose=pose))["joint_limits"]["violations"][0]
+    assert (worst["joint"], worst["kind"]) == ("left_shoulder", "twist")
+    assert abs(worst["worst_deg"]) == pytest.approx(130.0, abs=1e-6)
