@@ -149,6 +149,7 @@ class Scene:
         self._valid[:] = np.where(np.arange(_LANES)[None, :] < np.arange(_LANES + 1)[:, None], -1, 0)
         self._valid_ptrs = [self._valid.ctypes.data + 4 * _LANES * k for k in range(_LANES + 1)]
         self._packets = _aligned_empty(0)
+        self._reserve(64)
         self._dirty = True
         self.device.check("rtcNewScene")
 
@@ -199,16 +200,21 @@ class Scene:
             self.device.check("rtcCommitScene")
             self._dirty = False
 
-    def _packet_buffer(self, npk: int) -> np.ndarray:
-        """At least `npk` packets; input-only fields (time, mask, id, flags) set once."""
+    def _reserve(self, npk: int) -> None:
+        """Room for `npk` packets. Input-only fields (time, mask, id, flags) are set once."""
         have = len(self._packets) // _PACKET_BYTES
-        if have < npk:
-            self._packets = _aligned_empty(max(npk, 2 * have) * _PACKET_BYTES)
-            f = self._packets.view(np.float32).reshape(-1, _ROWS, _LANES)
-            u = self._packets.view(np.uint32).reshape(-1, _ROWS, _LANES)
-            f[:] = 0.0
-            u[:, _MASK] = INVALID_ID
-        return self._packets[:npk * _PACKET_BYTES]
+        if have >= npk:
+            return
+        have = max(npk, 2 * have)
+        self._packets = _aligned_empty(have * _PACKET_BYTES)
+        self._packets_addr = self._packets.ctypes.data
+        self._f = self._packets.view(np.float32).reshape(have, _ROWS, _LANES)
+        self._u = self._packets.view(np.uint32).reshape(have, _ROWS, _LANES)
+        self._f[:] = 0.0
+        self._u[:, _MASK] = INVALID_ID
+        # Row-major staging of org_x..dir_z (7 ray fields, tnear included) per ray.
+        self._stage = np.zeros((have * _LANES, _DIR + 3), np.float32)
+        self._stage_tnear = 0.0
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray, tnear: float = 0.0,
                   tfar: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -221,32 +227,31 @@ class Scene:
         n = len(origins)
         if n == 0:
             return np.empty(0, np.float32), np.empty(0, np.uint32), np.empty(0, np.uint32)
-        npk = -(-n // _LANES)
-        m = npk * _LANES
-        if m != n:
-            # Padding rows are never traced: the last packet's valid mask excludes them.
-            origins = np.concatenate([origins, np.zeros((m - n, 3))])
-            dirs = np.concatenate([dirs, np.ones((m - n, 3))])
-        buf = self._packet_buffer(npk)
-        f = buf.view(np.float32).reshape(npk, _ROWS, _LANES)
-        u = buf.view(np.uint32).reshape(npk, _ROWS, _LANES)
-        # Ray i sits in packet i // 16, lane i % 16.
-        f[:, _ORG:_ORG + 3] = origins.reshape(npk, _LANES, 3).transpose(0, 2, 1)
-        f[:, _DIR:_DIR + 3] = dirs.reshape(npk, _LANES, 3).transpose(0, 2, 1)
-        f[:, _TNEAR] = tnear
+        npk = (n + _LANES - 1) // _LANES
+        self._reserve(npk)
+        stage = self._stage
+        stage[:n, _ORG:_ORG + 3] = origins
+        stage[:n, _DIR:_DIR + 3] = dirs
+        if tnear != self._stage_tnear:
+            stage[:, _TNEAR] = self._stage_tnear = tnear
+        f, u = self._f[:npk], self._u[:npk]
+        # Ray i sits in packet i // 16, lane i % 16; one strided copy fills org, tnear and dir.
+        # Lanes past n keep stale values: the last packet's valid mask skips them.
+        f[:, :_DIR + 3] = stage[:npk * _LANES].reshape(npk, _LANES, _DIR + 3).transpose(0, 2, 1)
         f[:, _TFAR] = tfar
-        u[:, _GEOM] = INVALID_ID
-        fn, scene, base = self._lib.rtcIntersect16, self.handle, buf.ctypes.data
+        fn, scene, base = self._lib.rtcIntersect16, self.handle, self._packets_addr
         full = self._valid_ptrs[_LANES]
         for k in range(npk - 1):
             fn(full, scene, base + k * _PACKET_BYTES, None)
         fn(self._valid_ptrs[n - (npk - 1) * _LANES], scene, base + (npk - 1) * _PACKET_BYTES, None)
-        # flatten() copies, so the results survive the next call reusing the buffer.
-        geom = u[:, _GEOM].flatten()[:n]
+        # Embree writes tfar and the hit fields only on a hit, so a miss keeps tfar
+        # as set and stale ids. These copies survive the next call reusing the buffer.
         t = f[:, _TFAR].flatten()[:n]
-        t[geom == INVALID_ID] = np.inf
-        prim = u[:, _PRIM].flatten()[:n]
-        return t, geom, prim
+        ids = u[:, _PRIM:_GEOM + 1].transpose(1, 0, 2).reshape(2, -1)[:, :n]
+        miss = t >= np.float32(tfar)
+        t[miss] = np.inf
+        ids[1, miss] = INVALID_ID
+        return t, ids[1], ids[0]
 
     def intersect_one_by_one(self, origins: np.ndarray, dirs: np.ndarray, tnear: float = 0.0,
                              tfar: float = np.inf):

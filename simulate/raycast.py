@@ -14,6 +14,7 @@ and the bin's rays are cast.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -40,24 +41,29 @@ class Rays:
         return Rays(self.origins[idx], self.dirs[idx], self.beam[idx], self.column[idx], self.time[idx])
 
 
-def _directions(azimuth: np.ndarray, elevation: np.ndarray) -> np.ndarray:
-    ce = np.cos(elevation)
-    return np.stack([ce * np.cos(azimuth), ce * np.sin(azimuth), np.sin(elevation)], axis=-1)
-
-
-def _rz(azimuth: np.ndarray, v: np.ndarray) -> np.ndarray:
-    c, s = np.cos(azimuth), np.sin(azimuth)
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=-1)
+def _directions(azimuth: np.ndarray, cos_el: np.ndarray, sin_el: np.ndarray) -> np.ndarray:
+    out = np.empty((len(azimuth), 3))
+    np.multiply(cos_el, np.cos(azimuth), out=out[:, 0])
+    np.multiply(cos_el, np.sin(azimuth), out=out[:, 1])
+    out[:, 2] = sin_el
+    return out
 
 
 def _spinning_rays(sensor: Sensor, beam: np.ndarray, column: np.ndarray) -> Rays:
     ba = sensor.beam_arrays
     time = column * sensor.column_period + ba["time_offset"][beam]
-    spin = 1.0 if sensor.spin == "cw" else -1.0
-    az = (np.deg2rad(sensor.start_azimuth_deg) - spin * TWO_PI * sensor.rate_hz * time
-          + ba["azimuth_offset"][beam])
-    dirs = _directions(az, ba["elevation"][beam])
-    origins = _rz(az, ba["origin"][beam])
+    az = ba["beta"][beam] - sensor.azimuth_step * column
+    dirs = _directions(az, ba["cos_elevation"][beam], ba["sin_elevation"][beam])
+    if sensor.max_origin_radius == 0.0:
+        origins = np.zeros((len(beam), 3))
+    else:
+        # Beam origins turn with the head: Rz(azimuth) @ origin.
+        o = ba["origin"][beam]
+        c, s = np.cos(az), np.sin(az)
+        origins = np.empty_like(o)
+        origins[:, 0] = c * o[:, 0] - s * o[:, 1]
+        origins[:, 1] = s * o[:, 0] + c * o[:, 1]
+        origins[:, 2] = o[:, 2]
     return Rays(origins, dirs, beam, column, time)
 
 
@@ -66,7 +72,8 @@ def _pattern_rays(sensor: Sensor, frame_index: int, idx: np.ndarray | None = Non
     n = sensor.pattern.rays_per_frame
     col = np.arange(n) if idx is None else idx
     rows = (frame_index * n + col) % len(pat)
-    dirs = _directions(pat[rows, 0], pat[rows, 1])
+    el = pat[rows, 1]
+    dirs = _directions(pat[rows, 0], np.cos(el), np.sin(el))
     return Rays(np.zeros((len(col), 3)), dirs, np.zeros(len(col), np.int64), col,
                 col / (n * sensor.rate_hz))
 
@@ -83,47 +90,45 @@ def frame_rays(sensor: Sensor, frame_index: int = 0) -> Rays:
     return _spinning_rays(sensor, beam, column)
 
 
-def angular_box(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, float] | None:
-    """Azimuth interval [a0, a1] (a1 - a0 < pi, or None for all around) and
-    elevation interval [e0, e1] covering an axis-aligned box seen from the origin.
+def angular_box(lo, hi) -> tuple[float, float, float, float]:
+    """Azimuth interval [a0, a1] (a1 - a0 < pi) and elevation interval [e0, e1]
+    covering an axis-aligned box [lo, hi] seen from the origin.
 
-    Returns (a0, a1, e0, e1) with a0 = a1 = nan when the box surrounds the z axis.
+    a0 = a1 = nan when the box surrounds the z axis (every azimuth).
     """
-    x0, y0, z0 = lo
-    x1, y1, z1 = hi
+    x0, y0, z0 = (float(c) for c in lo)
+    x1, y1, z1 = (float(c) for c in hi)
     # Nearest and farthest horizontal distances from the z axis to the box's xy rectangle.
-    rho_min = np.hypot(max(x0, 0.0, -x1), max(y0, 0.0, -y1))
-    rho_max = np.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
-    e1 = np.arctan2(z1, rho_min if z1 > 0 else rho_max)
-    e0 = np.arctan2(z0, rho_min if z0 < 0 else rho_max)
+    rho_min = math.hypot(max(x0, 0.0, -x1), max(y0, 0.0, -y1))
+    rho_max = math.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
+    e1 = math.atan2(z1, rho_min if z1 > 0 else rho_max)
+    e0 = math.atan2(z0, rho_min if z0 < 0 else rho_max)
     if rho_min == 0.0:
-        return np.nan, np.nan, e0, e1
-    cx, cy = np.array([x0, x1, x0, x1]), np.array([y0, y0, y1, y1])
-    centre = np.arctan2(0.5 * (y0 + y1), 0.5 * (x0 + x1))
-    rel = (np.arctan2(cy, cx) - centre + np.pi) % TWO_PI - np.pi
-    return centre + rel.min(), centre + rel.max(), e0, e1
+        return math.nan, math.nan, e0, e1
+    centre = math.atan2(0.5 * (y0 + y1), 0.5 * (x0 + x1))
+    rel = [(math.atan2(y, x) - centre + math.pi) % TWO_PI - math.pi
+           for x, y in ((x0, y0), (x1, y0), (x0, y1), (x1, y1))]
+    return centre + min(rel), centre + max(rel), e0, e1
 
 
-def _box_margin(sensor: Sensor, lo: np.ndarray, hi: np.ndarray, extra: float) -> float:
+def _box_margin(sensor: Sensor, lo, hi, extra: float) -> float:
     """Angular margin (rad): beam origins sit off the lidar axis, so a ray can
     reach a point whose direction from the lidar origin differs by up to
     asin(|origin| / distance). `extra` adds beam divergence."""
-    nearest = np.linalg.norm(np.clip(0.0, lo, hi))
-    r0 = 0.0
-    if sensor.kind == "spinning":
-        r0 = float(np.linalg.norm(sensor.beam_arrays["origin"], axis=1).max())
+    nearest = math.sqrt(sum(max(float(l), 0.0, -float(h)) ** 2 for l, h in zip(lo, hi)))
+    r0 = sensor.max_origin_radius
     if nearest <= r0 * 1.01 + 1e-9:
-        return np.pi
-    return float(np.arcsin(min(1.0, r0 / nearest))) + extra + 1e-6
+        return math.pi
+    return math.asin(min(1.0, r0 / nearest)) + extra + 1e-6
 
 
-def culled_rays(sensor: Sensor, lo: np.ndarray, hi: np.ndarray, frame_index: int = 0,
-                extra_margin: float = 0.0) -> Rays:
+def culled_rays(sensor: Sensor, lo, hi, frame_index: int = 0, extra_margin: float = 0.0) -> Rays:
     """The rays of one frame that can hit anything inside the lidar-frame box [lo, hi]."""
     margin = _box_margin(sensor, lo, hi, extra_margin)
     a0, a1, e0, e1 = angular_box(lo, hi)
     e0, e1 = e0 - margin, e1 + margin
-    full_az = np.isnan(a0) or margin >= np.pi / 2 or (a1 - a0) + 2 * margin >= TWO_PI
+    # Below a turn minus one column step, the wrap candidates below give disjoint column runs.
+    full_az = math.isnan(a0) or margin >= math.pi / 2 or (a1 - a0) + 2 * margin >= 0.9 * TWO_PI
     if sensor.kind == "pattern":
         pat = sensor.pattern_rays
         n = sensor.pattern.rays_per_frame
@@ -133,40 +138,35 @@ def culled_rays(sensor: Sensor, lo: np.ndarray, hi: np.ndarray, frame_index: int
         if not full_az:
             centre = 0.5 * (a0 + a1)
             half = 0.5 * (a1 - a0) + margin
-            keep &= np.abs((pat[rows, 0] - centre + np.pi) % TWO_PI - np.pi) <= half
+            keep &= np.abs((pat[rows, 0] - centre + math.pi) % TWO_PI - math.pi) <= half
         return _pattern_rays(sensor, frame_index, np.flatnonzero(keep))
 
     ba = sensor.beam_arrays
-    beams = np.flatnonzero((ba["elevation"] >= e0) & (ba["elevation"] <= e1))
+    el = ba["elevation"]
+    beams = np.flatnonzero((el >= e0) & (el <= e1))
     lo_c, hi_c = sensor.column_window or (0, sensor.columns - 1)
     if full_az or len(beams) == 0:
         cols = np.arange(lo_c, hi_c + 1)
         return _spinning_rays(sensor, np.repeat(beams, len(cols)), np.tile(cols, len(beams)))
     # alpha(b, c) = beta_b - step * c; find c with alpha in [a0 - m, a1 + m] modulo 2 pi.
-    spin = 1.0 if sensor.spin == "cw" else -1.0
-    step = spin * TWO_PI * sensor.rate_hz * sensor.column_period
-    beta = (np.deg2rad(sensor.start_azimuth_deg) + ba["azimuth_offset"][beams]
-            - spin * TWO_PI * sensor.rate_hz * ba["time_offset"][beams])
+    step = sensor.azimuth_step
+    beta = ba["beta"][beams]
     lo_a, hi_a = a0 - margin, a1 + margin
     if step < 0:
         lo_a, hi_a = hi_a, lo_a
     # Candidate wraps k: alpha = target + 2 pi k for targets within one turn of beta.
-    k = np.arange(-2, 3)[None, :] + np.floor((beta[:, None] - 0.5 * (a0 + a1)) / TWO_PI)
-    c_first = np.ceil((beta[:, None] - hi_a - TWO_PI * k) / step)
-    c_last = np.floor((beta[:, None] - lo_a - TWO_PI * k) / step)
-    c_first = np.maximum(c_first, lo_c)
-    c_last = np.minimum(c_last, hi_c)
+    k = _WRAPS + np.floor((beta[:, None] - 0.5 * (a0 + a1)) / TWO_PI)
+    shift = beta[:, None] - TWO_PI * k
+    c_first = np.maximum(np.ceil((shift - hi_a) / step), lo_c)
+    c_last = np.minimum(np.floor((shift - lo_a) / step), hi_c)
     counts = np.maximum(c_last - c_first + 1, 0).astype(np.int64).ravel()
     total = int(counts.sum())
-    beam = np.repeat(np.repeat(beams, k.shape[1]), counts)
-    starts = np.repeat(c_first.ravel().astype(np.int64), counts)
-    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    column = starts + offsets
-    # Overlapping wraps (a box wider than one turn minus a column) could repeat a column.
-    if total and len(np.unique(beam * (hi_c + 1) + column)) != total:
-        key, first = np.unique(beam * (hi_c + 1) + column, return_index=True)
-        beam, column = beam[np.sort(first)], column[np.sort(first)]
-    return _spinning_rays(sensor, beam, column)
+    beam = np.repeat(np.repeat(beams, _WRAPS.shape[1]), counts)
+    starts = np.repeat(c_first.ravel().astype(np.int64) - (np.cumsum(counts) - counts), counts)
+    return _spinning_rays(sensor, beam, starts + np.arange(total))
+
+
+_WRAPS = np.arange(-2, 3, dtype=np.float64)[None, :]
 
 
 @dataclasses.dataclass
@@ -201,22 +201,26 @@ def time_bins(times: np.ndarray, max_speed: float, tolerance: float) -> tuple[np
     return inverse, 0.5 * (tmin + tmax)
 
 
-def interpolate_keyframes(keyframes: np.ndarray, key_times: np.ndarray, t: float) -> np.ndarray:
-    """Vertices at time t, linear between keyframes, held outside their range."""
+def interpolate_keyframes(keyframes: np.ndarray, key_times: np.ndarray, t: float,
+                          deltas: np.ndarray | None = None) -> np.ndarray:
+    """Vertices at time t, linear between keyframes, held outside their range.
+    `deltas` = np.diff(keyframes, axis=0) when already computed."""
     if len(keyframes) == 1 or t <= key_times[0]:
         return keyframes[0]
     if t >= key_times[-1]:
         return keyframes[-1]
     j = int(np.searchsorted(key_times, t, side="right")) - 1
     w = (t - key_times[j]) / (key_times[j + 1] - key_times[j])
-    return keyframes[j] + w * (keyframes[j + 1] - keyframes[j])
+    step = keyframes[j + 1] - keyframes[j] if deltas is None else deltas[j]
+    return keyframes[j] + w * step
 
 
-def max_vertex_speed(keyframes: np.ndarray, key_times: np.ndarray) -> float:
-    """An upper bound on any vertex's speed between keyframes (m/s)."""
-    if len(keyframes) < 2:
+def max_vertex_speed(deltas: np.ndarray, key_times: np.ndarray) -> float:
+    """An upper bound on any vertex's speed (m/s) from keyframe `deltas` (K-1, V, 3)."""
+    if len(deltas) == 0:
         return 0.0
-    step = np.abs(np.diff(keyframes, axis=0)).max(axis=(1, 2))   # per segment, per axis
+    d = deltas.reshape(len(deltas), -1)
+    step = np.maximum(d.max(axis=1), -d.min(axis=1))            # largest coordinate change per segment
     return float(np.max(np.sqrt(3.0) * step / np.diff(key_times)))
 
 
@@ -231,10 +235,11 @@ def cast_rolling(scene: Scene, body_id: int, keyframes: np.ndarray, key_times: n
     dist = np.full(n, np.inf)
     geom = np.full(n, INVALID_ID, dtype=np.uint32)
     prim = np.zeros(n, dtype=np.uint32)
-    bins, mids = time_bins(times, max_vertex_speed(keyframes, key_times), tolerance)
+    deltas = np.diff(keyframes, axis=0)
+    bins, mids = time_bins(times, max_vertex_speed(deltas, key_times), tolerance)
     poses = []
     for b, t in enumerate(mids):
-        verts = interpolate_keyframes(keyframes, key_times, t)
+        verts = interpolate_keyframes(keyframes, key_times, t, deltas)
         poses.append(verts)
         scene.set_vertices(body_id, verts)
         sel = np.flatnonzero(bins == b) if len(mids) > 1 else slice(None)

@@ -24,8 +24,8 @@ from simulate.raycast import Rays, cast_rolling, culled_rays, frame_rays
 from simulate.sensors import Sensor
 
 # Rolling-shutter bins: no vertex moves more than this between a ray's firing
-# time and the time its bin was cast at.
-MOTION_TOLERANCE_M = 0.002
+# time and the time its bin was cast at (a third of a typical 3 cm range sigma).
+MOTION_TOLERANCE_M = 0.01
 
 
 @dataclasses.dataclass
@@ -36,7 +36,9 @@ class Scan:
     ring: np.ndarray        # (N,) int32, range-image row, 0 = highest beam
     column: np.ndarray      # (N,) int32, firing column (ray index in the frame for Livox)
     time: np.ndarray        # (N,) float64, seconds from frame start
-    range: np.ndarray       # (N,) float64, range as the sensor reports it (m)
+    # (N,) float64, range as the sensor reports it (m): from the beam origin, plus the
+    # Ouster beam-to-axis offset; noisy and quantised when noise is on.
+    range: np.ndarray
     intensity: np.ndarray   # (N,) float64 in [0, 1]
     label: np.ndarray       # (N,) int32, 0 = body, i = extra_meshes[i - 1]
 
@@ -63,13 +65,13 @@ def _as_mesh(item: Any, where: str) -> tuple[np.ndarray, np.ndarray, float | Non
     return _check_vertices(v, where), _check_faces(f, len(v), where), refl
 
 
-def _check_vertices(v: Any, where: str, keyframes: bool = False) -> np.ndarray:
+def _check_vertices(v: Any, where: str, keyframes: bool = False, finite: bool = True) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     ok = v.ndim == 2 and v.shape[1] == 3 or (keyframes and v.ndim == 3 and v.shape[2] == 3)
     if not ok or v.shape[-2] == 0:
         want = "(V,3) or keyframes (K,V,3)" if keyframes else "(V,3)"
         raise InputError(f"{where}: expected vertices of shape {want}, got {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if finite and not np.all(np.isfinite(v)):
         raise InputError(f"{where}: vertices contain NaN or inf")
     return v
 
@@ -107,6 +109,10 @@ def resolve_noise(sensor: Sensor, noise: Any) -> nz.NoiseConfig | None:
     raise InputError(f"noise: expected None, True, 'default', a NoiseConfig or a dict, got {noise!r}")
 
 
+# The 8 corners of a box as a mask: True takes the max, False the min coordinate.
+_CORNERS = np.array([[i & 1, i & 2, i & 4] for i in range(8)], dtype=bool)
+
+
 class Scanner:
     """An Embree scene with one deformable body and static meshes, for one sensor."""
 
@@ -142,13 +148,18 @@ class Scanner:
         cfg = resolve_noise(sensor, noise)
         world_from_sensor = _check_pose(pose)
         world_from_lidar = world_from_sensor @ sensor.lidar_to_sensor_matrix
-        lidar_from_world = np.linalg.inv(world_from_lidar)
+        R, t = world_from_lidar[:3, :3], world_from_lidar[:3, 3]
 
         offsets, weights = nz.footprint_offsets(cfg) if cfg is not None else (np.zeros((1, 2)), np.ones(1))
+        # Reducing an (N,3) array along axis 0 is ~50x slower in numpy than over rows.
+        cols = np.ascontiguousarray(keyframes.reshape(-1, 3).T)
+        lo_w, hi_w = cols.min(axis=1), cols.max(axis=1)
+        # min/max propagate NaN and inf, so this checks every vertex.
+        if not (np.all(np.isfinite(lo_w)) and np.all(np.isfinite(hi_w))):
+            raise InputError("vertices: contain NaN or inf")
         if cull:
-            lo_w, hi_w = keyframes.min(axis=(0, 1)), keyframes.max(axis=(0, 1))
-            corners = np.array(np.meshgrid(*zip(lo_w, hi_w), indexing="ij")).reshape(3, -1).T
-            c_l = corners @ lidar_from_world[:3, :3].T + lidar_from_world[:3, 3]
+            corners = np.where(_CORNERS, hi_w, lo_w)
+            c_l = (corners - t) @ R                    # lidar frame: R^T (p - t)
             spread = float(np.abs(offsets).max()) if cfg is not None else 0.0
             rays = culled_rays(sensor, c_l.min(axis=0), c_l.max(axis=0), frame_index,
                                extra_margin=np.sqrt(2.0) * spread)
@@ -161,7 +172,6 @@ class Scanner:
         sub_dirs = nz.perturb_directions(rays.dirs, offsets)
         sub_orig = np.repeat(rays.origins, s, axis=0) if s > 1 else rays.origins
         sub_time = np.repeat(rays.time, s) if s > 1 else rays.time
-        R, t = world_from_lidar[:3, :3], world_from_lidar[:3, 3]
         o_w = sub_orig @ R.T + t
         d_w = sub_dirs @ R.T
         range_offset = sensor.beam_arrays["range_offset"][rays.beam] if sensor.kind == "spinning" \
@@ -231,11 +241,13 @@ class Scanner:
         for k, tris in enumerate(self._extra_tris):
             sel = np.flatnonzero(g == k + 1)
             tri[sel] = tris[p[sel]]
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-        dn = np.einsum("ij,ij->i", d[hit], n)
+        e1, e2 = (tri[:, 1] - tri[:, 0]).T, (tri[:, 2] - tri[:, 0]).T
+        n = np.array([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                      e1[0] * e2[1] - e1[1] * e2[0]])
+        n /= np.maximum(np.sqrt((n * n).sum(axis=0)), 1e-300)
+        dn = (d[hit].T * n).sum(axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t64 = np.einsum("ij,ij->i", tri[:, 0] - o[hit], n) / dn
+            t64 = ((tri[:, 0] - o[hit]).T * n).sum(axis=0) / dn
         t32 = dist[hit]
         good = np.isfinite(t64) & (np.abs(t64 - t32) <= 1e-3 * np.maximum(1.0, t32))
         dist[hit] = np.where(good, t64, t32)
@@ -244,7 +256,7 @@ class Scanner:
 
 
 def _keyframes(vertices: Any, times: Any, nv: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    v = _check_vertices(vertices, "vertices", keyframes=True)
+    v = _check_vertices(vertices, "vertices", keyframes=True, finite=False)
     if v.ndim == 2:
         v = v[None]
     if nv is not None and v.shape[1] != nv:
@@ -292,16 +304,22 @@ def _scanner_for(faces: Any, num_vertices: int, extra_meshes: Sequence[Any] | No
 
 def scan_mesh(sensor: Sensor, vertices: np.ndarray, faces: np.ndarray, noise: Any = None, seed: int = 0,
               times: np.ndarray | None = None, extra_meshes: Sequence[Any] | None = None,
-              pose: np.ndarray | None = None, **options: Any) -> Scan:
-    """Scan a body mesh (static (V,3), or keyframes (K,V,3) at `times` (K,) seconds
-    from frame start) plus static `extra_meshes`, all in the sensor frame unless
-    `pose` (4x4 world_from_sensor) is given.
+              pose: np.ndarray | None = None, *, frame_index: int = 0, cull: bool = True,
+              reflectivity: float | None = None, motion_tolerance_m: float = MOTION_TOLERANCE_M) -> Scan:
+    """Scan a body mesh plus static scenery with one sweep of `sensor`.
 
-    `noise=None` is an exact scan; True uses the sensor's noise defaults; a dict
-    overrides some of them. Options: frame_index (Livox pattern position),
-    cull (False casts the whole frame), reflectivity (of the body),
-    motion_tolerance_m (rolling-shutter bin size).
+    vertices: (V,3) static, or keyframes (K,V,3) at `times` (K,) seconds from
+    frame start; each ray sees the body interpolated at its firing time.
+    extra_meshes: static (vertices, faces[, reflectivity]) tuples or trimesh
+    meshes; their points get label i + 1. Coordinates are in the sensor frame
+    unless `pose` (4x4 world_from_sensor) is given, then in the world frame.
+    noise: None (exact), True / "default" (the sensor's defaults), a dict of
+    overrides or a NoiseConfig; `seed` fixes every draw.
+    frame_index: position in a Livox pattern; cull=False casts the whole frame;
+    reflectivity: of the body (default from the sensor's intensity section);
+    motion_tolerance_m: rolling-shutter bin size.
     """
-    v = _check_vertices(vertices, "vertices", keyframes=True)
+    v = _check_vertices(vertices, "vertices", keyframes=True, finite=False)
     scanner = _scanner_for(faces, v.shape[-2], extra_meshes)
-    return scanner.scan(sensor, v, noise=noise, seed=seed, times=times, pose=pose, **options)
+    return scanner.scan(sensor, v, noise=noise, seed=seed, times=times, pose=pose, frame_index=frame_index,
+                        cull=cull, reflectivity=reflectivity, motion_tolerance_m=motion_tolerance_m)

@@ -153,19 +153,41 @@ class Sensor:
 
     @cached_property
     def beam_arrays(self) -> dict[str, np.ndarray]:
-        """Per-beam numpy arrays: elevation/azimuth (rad), time offset, origin, range offset, ring."""
+        """Per-beam numpy arrays: elevation/azimuth (rad), time offset, origin, range
+        offset, ring, and `beta`, the beam's azimuth (rad) when column 0 would fire it."""
         b = self.beams
         n = len(b.elevation_deg)
         el = np.deg2rad(np.asarray(b.elevation_deg, dtype=np.float64))
+        az = np.deg2rad(np.asarray(b.azimuth_offset_deg, dtype=np.float64))
+        tau = np.zeros(n) if b.time_offset_s is None else np.asarray(b.time_offset_s, float)
         return {
             "elevation": el,
-            "azimuth_offset": np.deg2rad(np.asarray(b.azimuth_offset_deg, dtype=np.float64)),
-            "time_offset": np.zeros(n) if b.time_offset_s is None else np.asarray(b.time_offset_s, float),
+            "cos_elevation": np.cos(el),
+            "sin_elevation": np.sin(el),
+            "azimuth_offset": az,
+            "time_offset": tau,
+            "beta": np.deg2rad(self.start_azimuth_deg) + az - self.spin_sign * 2 * np.pi * self.rate_hz * tau,
             "origin": np.zeros((n, 3)) if b.origin_m is None else np.asarray(b.origin_m, float).reshape(n, 3),
             "range_offset": np.zeros(n) if b.range_offset_m is None else np.asarray(b.range_offset_m, float),
             # Ring = row of the range image: 0 is the highest beam.
             "ring": np.argsort(np.argsort(-el, kind="stable"), kind="stable"),
         }
+
+    @property
+    def spin_sign(self) -> float:
+        return 1.0 if self.spin == "cw" else -1.0
+
+    @property
+    def azimuth_step(self) -> float:
+        """Azimuth decrease (rad) from one column to the next."""
+        return self.spin_sign * 2 * np.pi * self.rate_hz * self.column_period
+
+    @cached_property
+    def max_origin_radius(self) -> float:
+        """Largest distance of a beam origin from the lidar axis origin (m)."""
+        if self.kind != "spinning" or self.beams.origin_m is None:
+            return 0.0
+        return float(np.linalg.norm(self.beam_arrays["origin"], axis=1).max())
 
     @cached_property
     def pattern_rays(self) -> np.ndarray:

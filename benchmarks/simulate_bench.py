@@ -1,0 +1,239 @@
+"""LiDAR simulator speed: OS1-128 1024x10, a walking body at 12-28 m, sensor 4.9-6.5 m up.
+
+Figures, all measured in this run on the same frames:
+- cast: our packet tracer (`simulate.embree.Scene.intersect`, rtcIntersect16 through
+  ctypes) against raw Embree through embreex (`EmbreeScene.run`, a C loop over
+  rtcIntersect1) and a Python loop over rtcIntersect1, on identical culled rays;
+- scan: frames/s of `Scanner.scan` (culling, BVH refit, rolling shutter, noise) on
+  pre-posed keyframes, plus skinning cost when the free body is available;
+- full frame: the baseline of a trimesh/embreex scene built per frame and every ray
+  of the frame cast with `intersects_location`;
+- points per person against distance.
+
+Sections are functions returning dicts; the end-to-end dataset figure (placement,
+cropping, writing) is to be added next to `bench_scan`.
+The last line is `frames_per_s=<x> speedup_vs_full_frame=<y>`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+# SMPL canonical (Y up, facing +Z, +X left) -> sensor-site frame (z up, facing +x).
+_SMPL_TO_SITE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def walking_frames(n: int, seed: int = 0):
+    """(faces, keyframes (n, 2, V, 3), distance (n,), body name, skin seconds per frame).
+
+    The free body walking the CMU 02_01 clip when motions/ is available, else the
+    procedural mannequin; each frame is placed at 12-28 m, a random bearing and
+    heading, on ground 4.9-6.5 m below the sensor, with keyframes at sweep start and end.
+    """
+    rng = np.random.default_rng(seed)
+    skin_s = float("nan")
+    try:
+        from motions.body import load_body_model
+        from motions.clips import load_clip
+
+        body = load_body_model("free")
+        clip = load_clip(Path(__file__).resolve().parent.parent / "motions" / "assets" / "cmu" / "02_01_walk.bvh",
+                         fps=10.0, body=body)
+        idx = np.arange(n + 1) % clip.num_frames
+        t0 = time.perf_counter()
+        # Walk in place: keep the clip's vertical motion, drop its horizontal travel.
+        verts = body.forward(clip.pose[idx], clip.betas, clip.trans[idx] * [0.0, 1.0, 0.0]).vertices
+        skin_s = (time.perf_counter() - t0) / (n + 1)
+        verts = verts @ _SMPL_TO_SITE.T
+        faces, name = np.asarray(body.faces), "free body (CMU 02_01 walk)"
+        feet = verts[..., 2].min()
+    except Exception as exc:  # motions/ absent or broken: the mannequin still measures the caster
+        from simulate.mannequin import Mannequin
+
+        print(f"# free body unavailable ({type(exc).__name__}: {exc}); using the mannequin")
+        man = Mannequin()
+        verts = np.stack([man.vertices(0.6 * k) for k in range(n + 1)])
+        faces, name, feet = man.faces, "mannequin", 0.0
+    keys = np.empty((n, 2) + verts.shape[1:])
+    dist = rng.uniform(12.0, 28.0, n)
+    for k in range(n):
+        bearing, heading = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)
+        c, s = np.cos(heading), np.sin(heading)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        shift = [dist[k] * np.cos(bearing), dist[k] * np.sin(bearing), -rng.uniform(4.9, 6.5) - feet]
+        # Walking at 1.4 m/s along the heading during the 0.1 s sweep.
+        step = 0.14 * np.array([c, s, 0.0])
+        keys[k, 0] = verts[k] @ R.T + shift
+        keys[k, 1] = verts[k + 1] @ R.T + shift + step
+    return faces, keys, dist, name, skin_s
+
+
+def bench_scan(sensor, faces, keys, noise) -> dict:
+    from simulate.scan import Scanner
+
+    scanner = Scanner(faces, keys.shape[2])
+    times = [0.0, sensor.frame_period]
+    scanner.scan(sensor, keys[0], noise=noise, times=times)           # warm-up
+    counts = np.empty(len(keys), np.int64)
+    t0 = time.perf_counter()
+    for k in range(len(keys)):
+        counts[k] = len(scanner.scan(sensor, keys[k], noise=noise, seed=k, times=times))
+    dt = time.perf_counter() - t0
+    return {"frames_per_s": len(keys) / dt, "ms_per_frame": 1000 * dt / len(keys), "points": counts}
+
+
+def culled_batches(sensor, faces, keys) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(vertices, origins, directions) of the culled rays of each frame, mid-sweep pose."""
+    from simulate.raycast import culled_rays
+
+    L = sensor.lidar_to_sensor_matrix
+    out = []
+    for kf in keys:
+        v = 0.5 * (kf[0] + kf[1])
+        c = (v - L[:3, 3]) @ L[:3, :3]
+        rays = culled_rays(sensor, c.min(axis=0), c.max(axis=0))
+        out.append((v, rays.origins @ L[:3, :3].T + L[:3, 3], rays.dirs @ L[:3, :3].T))
+    return out
+
+
+def bench_cast(faces, batches, repeat: int) -> dict:
+    """Identical rays through our packet tracer, embreex's C loop and a ctypes rtcIntersect1 loop."""
+    from embreex import mesh_construction, rtcore_scene
+
+    from simulate.embree import Scene
+
+    ours = raw = one = 0.0
+    n_rays = hits = 0
+    for v, o, d in batches:
+        scene = Scene()
+        scene.add_mesh(v, faces, dynamic=True)
+        scene.commit()
+        es = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(es, v.astype(np.float32)[faces])
+        o32, d32 = o.astype(np.float32), d.astype(np.float32)
+        t_ours, _, _ = scene.intersect(o, d)
+        t_raw = es.run(o32, d32, query="DISTANCE")
+        if not np.allclose(np.where(np.isfinite(t_ours), t_ours, -1), np.where(t_raw < 1e30, t_raw, -1),
+                           atol=1e-4):
+            raise RuntimeError("our tracer and embreex disagree on identical rays")
+        # Alternate the order so that load changes hit both sides alike.
+        for r in range(repeat):
+            for which in ((0, 1) if r % 2 == 0 else (1, 0)):
+                t0 = time.perf_counter()
+                if which == 0:
+                    scene.intersect(o, d)
+                    ours += time.perf_counter() - t0
+                else:
+                    es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE")
+                    raw += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        scene.intersect_one_by_one(o, d)
+        one += (time.perf_counter() - t0) * repeat
+        n_rays += len(o) * repeat
+        hits += int(np.isfinite(t_ours).sum())
+    pooled = [np.concatenate([b[i] for b in batches]) for i in (1, 2)]
+    return {"rays_per_frame": n_rays / repeat / len(batches), "hit_fraction": hits * repeat / n_rays,
+            "ours_mrays": n_rays / ours / 1e6, "embreex_mrays": n_rays / raw / 1e6,
+            "intersect1_loop_mrays": n_rays / one / 1e6, "ratio_vs_embreex": raw / ours,
+            "pooled": _pooled(faces, batches[0][0], *pooled, repeat)}
+
+
+def _pooled(faces, v, o, d, repeat: int) -> dict:
+    """One big batch (every frame's rays against one pose): per-ray cost without per-call overhead."""
+    from embreex import mesh_construction, rtcore_scene
+
+    from simulate.embree import Scene
+
+    scene = Scene()
+    scene.add_mesh(v, faces)
+    es = rtcore_scene.EmbreeScene()
+    mesh_construction.TriangleMesh(es, v.astype(np.float32)[faces])
+    o32, d32 = o.astype(np.float32), d.astype(np.float32)
+    scene.intersect(o, d)
+    ours = raw = 0.0
+    for r in range(max(3, repeat // 4)):
+        t0 = time.perf_counter()
+        scene.intersect(o, d)
+        t1 = time.perf_counter()
+        es.run(o32, d32, query="DISTANCE")
+        t2 = time.perf_counter()
+        ours, raw = ours + t1 - t0, raw + t2 - t1
+    return {"rays": len(o), "ratio_vs_embreex": raw / ours, "ours_mrays": len(o) * (r + 1) / ours / 1e6}
+
+
+def bench_full_frame(sensor, faces, keys, frames: int) -> dict:
+    """Baseline: a trimesh/embreex scene built per frame, all 131k rays cast."""
+    import trimesh
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from simulate.raycast import frame_rays
+
+    rays = frame_rays(sensor)
+    L = sensor.lidar_to_sensor_matrix
+    o = rays.origins @ L[:3, :3].T + L[:3, 3]
+    d = rays.dirs @ L[:3, :3].T
+    counts = []
+    t0 = time.perf_counter()
+    for k in range(frames):
+        v = 0.5 * (keys[k, 0] + keys[k, 1])
+        mesh = trimesh.Trimesh(v, faces, process=False)
+        loc, idx, _ = RayMeshIntersector(mesh).intersects_location(o, d, multiple_hits=False)
+        counts.append(len(idx))
+    dt = time.perf_counter() - t0
+    return {"frames_per_s": frames / dt, "ms_per_frame": 1000 * dt / frames, "rays": len(o), "points": counts}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="a short run (under 30 s)")
+    ap.add_argument("--frames", type=int, default=None, help="frames for the scan figure")
+    ap.add_argument("--sensor", default="ouster-os1-128")
+    args = ap.parse_args()
+    n = args.frames or (200 if args.quick else 2000)
+    n_full = 3 if args.quick else 20
+    repeat = 10 if args.quick else 40
+
+    from simulate import load_sensor
+
+    sensor = load_sensor(args.sensor)
+    faces, keys, dist, name, skin_s = walking_frames(n)
+    print(f"sensor={sensor.name} {sensor.columns}x{sensor.rate_hz:g} body={name} vertices={keys.shape[2]} "
+          f"faces={len(faces)} frames={n} distance=12-28 m height=4.9-6.5 m")
+
+    batches = culled_batches(sensor, faces, keys[: min(n, 100)])
+    cast = bench_cast(faces, batches, repeat)
+    print(f"cast: rays/frame={cast['rays_per_frame']:.0f} hit_fraction={cast['hit_fraction']:.2f} "
+          f"ours={cast['ours_mrays']:.2f} Mrays/s embreex={cast['embreex_mrays']:.2f} Mrays/s "
+          f"ctypes_rtcIntersect1_loop={cast['intersect1_loop_mrays']:.2f} Mrays/s "
+          f"ratio_ours_vs_embreex={cast['ratio_vs_embreex']:.2f}")
+    p = cast["pooled"]
+    print(f"cast pooled: rays={p['rays']} ours={p['ours_mrays']:.2f} Mrays/s "
+          f"ratio_ours_vs_embreex={p['ratio_vs_embreex']:.2f}")
+
+    exact = bench_scan(sensor, faces, keys, None)
+    noisy = bench_scan(sensor, faces, keys, True)
+    print(f"scan exact: frames_per_s={exact['frames_per_s']:.0f} ms_per_frame={exact['ms_per_frame']:.3f}")
+    print(f"scan noise: frames_per_s={noisy['frames_per_s']:.0f} ms_per_frame={noisy['ms_per_frame']:.3f}")
+    for lo, hi in ((12, 16), (16, 20), (20, 24), (24, 28)):
+        sel = (dist >= lo) & (dist < hi)
+        pts = noisy["points"][sel]
+        print(f"points per person {lo}-{hi} m: mean={pts.mean():.0f} min={pts.min()} max={pts.max()}")
+    frames_per_s = noisy["frames_per_s"]
+    if np.isfinite(skin_s):
+        both = 1.0 / (skin_s + 1.0 / noisy["frames_per_s"])
+        print(f"skinning (numpy, batched) ms_per_frame={1000 * skin_s:.3f}; "
+              f"skin+scan frames_per_s={both:.0f}")
+
+    full = bench_full_frame(sensor, faces, keys, n_full)
+    print(f"full frame (trimesh/embreex rebuilt per frame, {full['rays']} rays): "
+          f"frames_per_s={full['frames_per_s']:.1f} ms_per_frame={full['ms_per_frame']:.1f} "
+          f"points={int(np.mean(full['points']))}")
+    print(f"frames_per_s={frames_per_s:.1f} speedup_vs_full_frame={frames_per_s / full['frames_per_s']:.1f}")
+
+
+if __name__ == "__main__":
+    main()
