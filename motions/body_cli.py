@@ -101,7 +101,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                       "(needs `pip install lidarcap-synth[bake]`).")
     pb.add_argument("--out", default=str(Path(__file__).resolve().parent / "assets" / "free_body.npz"))
     pb.add_argument("--seed", type=int, default=0)
-    pb.add_argument("--samples", type=int, default=200, help="phenotype samples for the shape PCA")
+    pb.add_argument("--samples", type=int, default=1000, help="phenotype samples for the shape PCA")
     pb.set_defaults(func=_bake)
 
     pi = verbs.add_parser("info", help="print a body model's size and height")

@@ -19,6 +19,25 @@ def shaped_template(v_template: np.ndarray, shapedirs: np.ndarray, betas: np.nda
     return v_template + offsets.reshape(betas.shape[:-1] + (V, 3))
 
 
+_REST_CACHE: dict = {}
+
+
+def _rest_for_betas(v_template, shapedirs, J_regressor, betas):
+    """Shaped template and rest joints for one shape, memoised: a clip poses one shape
+    frame after frame, and these products cost more than the posing itself."""
+    key = (id(v_template), id(shapedirs), id(J_regressor), betas.tobytes())
+    hit = _REST_CACHE.get(key)
+    # The entry keeps its source arrays alive and is checked by identity, so a reused id()
+    # can never return another model's template.
+    if hit is None or hit[0] is not v_template or hit[1] is not shapedirs or hit[2] is not J_regressor:
+        shaped = shaped_template(v_template, shapedirs, betas)
+        hit = (v_template, shapedirs, J_regressor, shaped, J_regressor @ shaped)
+        if len(_REST_CACHE) > 16:
+            _REST_CACHE.clear()
+        _REST_CACHE[key] = hit
+    return hit[3], hit[4]
+
+
 def chain_transforms(rotmats: np.ndarray, joints: np.ndarray, parents: np.ndarray) -> np.ndarray:
     """World transforms G (T, J, 4, 4) of the kinematic chain.
 
@@ -50,8 +69,9 @@ def lbs(v_template: np.ndarray, shapedirs: np.ndarray, posedirs: np.ndarray | No
     T, J = rotmats.shape[:2]
     V = v_template.shape[0]
     if betas.ndim == 1:
-        v_shaped = np.broadcast_to(shaped_template(v_template, shapedirs, betas), (T, V, 3))
-        rest_joints = np.broadcast_to(J_regressor @ v_shaped[0], (T, J, 3))
+        shaped, rest = _rest_for_betas(v_template, shapedirs, J_regressor, betas)
+        v_shaped = np.broadcast_to(shaped, (T, V, 3))
+        rest_joints = np.broadcast_to(rest, (T, J, 3))
     else:
         v_shaped = shaped_template(v_template, shapedirs, betas)
         rest_joints = np.einsum("jv,tvc->tjc", J_regressor, v_shaped)
@@ -64,9 +84,11 @@ def lbs(v_template: np.ndarray, shapedirs: np.ndarray, posedirs: np.ndarray | No
     # A_j = G_j · [I | −J_j]: skinning transforms relative to the rest pose.
     A = G[..., :3, :].copy()
     A[..., :, 3] -= np.einsum("tjab,tjb->tja", G[..., :3, :3], rest_joints)
-    # One BLAS call blends the 3×4 transforms of all frames: (V, J) @ (J, T·12).
-    blend = (weights @ A.transpose(1, 0, 2, 3).reshape(J, T * 12)).reshape(V, T, 3, 4).transpose(1, 0, 2, 3)
-    verts = np.einsum("tvab,tvb->tva", blend[..., :3], v_posed) + blend[..., 3]
+    # One BLAS product blends the 3×4 transforms of every frame: (V, J) @ (J, 12) per frame.
+    blend = np.matmul(weights, A.reshape(T, J, 12))  # (T, V, 12)
+    x, y, z = (v_posed[..., c] for c in range(3))
+    verts = np.stack([blend[..., 4 * r] * x + blend[..., 4 * r + 1] * y + blend[..., 4 * r + 2] * z
+                      + blend[..., 4 * r + 3] for r in range(3)], axis=-1)
     return verts, G[..., :3, 3].copy()
 
 
