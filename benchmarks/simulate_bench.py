@@ -79,11 +79,13 @@ def bench_scan(sensor, faces, keys, noise) -> dict:
     times = [0.0, sensor.frame_period]
     scanner.scan(sensor, keys[0], noise=noise, times=times)           # warm-up
     counts = np.empty(len(keys), np.int64)
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     for k in range(len(keys)):
         counts[k] = len(scanner.scan(sensor, keys[k], noise=noise, seed=k, times=times))
-    dt = time.perf_counter() - t0
-    return {"frames_per_s": len(keys) / dt, "ms_per_frame": 1000 * dt / len(keys), "points": counts}
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # CPU time as well: on a shared machine wall time also counts other processes' turns.
+    return {"frames_per_s": len(keys) / dt, "ms_per_frame": 1000 * dt / len(keys),
+            "cpu_frames_per_s": len(keys) / cpu, "points": counts}
 
 
 def culled_batches(sensor, faces, keys) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -135,15 +137,16 @@ def bench_cast(faces, batches, repeat: int) -> dict:
         one += (time.perf_counter() - t0) * repeat
         n_rays += len(o) * repeat
         hits += int(np.isfinite(t_ours).sum())
-    pooled = [np.concatenate([b[i] for b in batches]) for i in (1, 2)]
+    v, o, d = batches[0]
+    tile = max(1, 8192 // max(len(o), 1))
     return {"rays_per_frame": n_rays / repeat / len(batches), "hit_fraction": hits * repeat / n_rays,
             "ours_mrays": n_rays / ours / 1e6, "embreex_mrays": n_rays / raw / 1e6,
             "intersect1_loop_mrays": n_rays / one / 1e6, "ratio_vs_embreex": raw / ours,
-            "pooled": _pooled(faces, batches[0][0], *pooled, repeat)}
+            "pooled": _pooled(faces, v, np.tile(o, (tile, 1)), np.tile(d, (tile, 1)), repeat)}
 
 
 def _pooled(faces, v, o, d, repeat: int) -> dict:
-    """One big batch (every frame's rays against one pose): per-ray cost without per-call overhead."""
+    """One big batch (the first frame's rays repeated): per-ray cost without per-call overhead."""
     from embreex import mesh_construction, rtcore_scene
 
     from simulate.embree import Scene
@@ -193,9 +196,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=None, help="frames for the scan figure")
     ap.add_argument("--sensor", default="ouster-os1-128")
     args = ap.parse_args()
-    n = args.frames or (200 if args.quick else 2000)
-    n_full = 3 if args.quick else 20
-    repeat = 10 if args.quick else 40
+    n = args.frames or (150 if args.quick else 2000)
+    n_full = 2 if args.quick else 20
+    repeat = 6 if args.quick else 40
 
     from simulate import load_sensor
 
@@ -204,7 +207,7 @@ def main() -> None:
     print(f"sensor={sensor.name} {sensor.columns}x{sensor.rate_hz:g} body={name} vertices={keys.shape[2]} "
           f"faces={len(faces)} frames={n} distance=12-28 m height=4.9-6.5 m")
 
-    batches = culled_batches(sensor, faces, keys[: min(n, 100)])
+    batches = culled_batches(sensor, faces, keys[: min(n, 50 if args.quick else 200)])
     cast = bench_cast(faces, batches, repeat)
     print(f"cast: rays/frame={cast['rays_per_frame']:.0f} hit_fraction={cast['hit_fraction']:.2f} "
           f"ours={cast['ours_mrays']:.2f} Mrays/s embreex={cast['embreex_mrays']:.2f} Mrays/s "
@@ -216,8 +219,9 @@ def main() -> None:
 
     exact = bench_scan(sensor, faces, keys, None)
     noisy = bench_scan(sensor, faces, keys, True)
-    print(f"scan exact: frames_per_s={exact['frames_per_s']:.0f} ms_per_frame={exact['ms_per_frame']:.3f}")
-    print(f"scan noise: frames_per_s={noisy['frames_per_s']:.0f} ms_per_frame={noisy['ms_per_frame']:.3f}")
+    for label, r in (("exact", exact), ("noise", noisy)):
+        print(f"scan {label}: frames_per_s={r['frames_per_s']:.0f} ms_per_frame={r['ms_per_frame']:.3f} "
+              f"cpu_frames_per_s={r['cpu_frames_per_s']:.0f}")
     for lo, hi in ((12, 16), (16, 20), (20, 24), (24, 28)):
         sel = (dist >= lo) & (dist < hi)
         pts = noisy["points"][sel]

@@ -168,33 +168,11 @@ class Scanner:
         if len(rays) == 0:
             return Scan.empty()
 
-        s = len(offsets)
-        sub_dirs = nz.perturb_directions(rays.dirs, offsets)
-        sub_orig = np.repeat(rays.origins, s, axis=0) if s > 1 else rays.origins
-        sub_time = np.repeat(rays.time, s) if s > 1 else rays.time
-        o_w = sub_orig @ R.T + t
-        d_w = sub_dirs @ R.T
-        range_offset = sensor.beam_arrays["range_offset"][rays.beam] if sensor.kind == "spinning" \
-            else np.zeros(len(rays))
-        max_off = float(range_offset.max())
-        tnear = max(0.0, sensor.min_range_m - max_off - 1e-3)
-        tfar = sensor.max_range_m + 1e-3
-        hits, bins, poses = cast_rolling(self.scene, self.body_id, keyframes, key_times, o_w, d_w,
-                                         sub_time, tnear, tfar, motion_tolerance_m)
-        dist, cos_inc = self._refine(o_w, d_w, hits, bins, poses)
-        label = np.where(hits.geom == INVALID_ID, -1, hits.geom.astype(np.int64))
-
-        refl_table = np.array([sensor.intensity.body_reflectivity if reflectivity is None else reflectivity]
-                              + [sensor.intensity.background_reflectivity if r is None else r
-                                 for _, _, r in self.extras])
-        power = nz.return_signal(refl_table[np.maximum(label, 0)], cos_inc, dist)
-        if s > 1:
-            dist, power, label = nz.mix_footprint(dist.reshape(-1, s), power.reshape(-1, s),
-                                                  label.reshape(-1, s), weights, cfg.mix_distance_m)
+        dist, power, label, offset = self._cast(sensor, rays, R, t, keyframes, key_times, cfg, offsets,
+                                                weights, reflectivity, motion_tolerance_m)
         got = np.isfinite(dist)
-        rays, dist, power, label, range_offset = (rays.take(got), dist[got], power[got], label[got],
-                                                  range_offset[got])
-        reported = dist + range_offset
+        rays, dist, power, label, offset = rays.take(got), dist[got], power[got], label[got], offset[got]
+        reported = dist + offset
         if cfg is not None:
             gen = np.random.default_rng(seed)
             # Fixed draw order (drop, range, intensity) over the returns, so a seed fixes the frame.
@@ -204,20 +182,49 @@ class Scanner:
             inten = nz.intensity(sensor.intensity, power, dist)
             if cfg.intensity_sigma > 0:
                 inten = np.clip(inten + gen.normal(0.0, cfg.intensity_sigma, len(inten)), 0.0, 1.0)
-            keep = u < nz.detection_probability(cfg, power)
+            keep = (u < nz.detection_probability(cfg, power))
         else:
             inten = nz.intensity(sensor.intensity, power, dist)
             keep = np.ones(len(dist), bool)
         keep &= (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
-        rays, reported, inten, label, range_offset = (rays.take(keep), reported[keep], inten[keep],
-                                                      label[keep], range_offset[keep])
-        p_l = rays.origins + (reported - range_offset)[:, None] * rays.dirs
+        rays, reported, inten, label, offset = (rays.take(keep), reported[keep], inten[keep], label[keep],
+                                                offset[keep])
+        # The point sits along the beam at the reported range (noise moves it along the beam).
+        p_l = rays.origins + (reported - offset)[:, None] * rays.dirs
         L = sensor.lidar_to_sensor_matrix
-        points = p_l @ L[:3, :3].T + L[:3, 3]
         ring = sensor.beam_arrays["ring"][rays.beam] if sensor.kind == "spinning" \
             else np.zeros(len(rays), np.int64)
-        return Scan(points, ring.astype(np.int32), rays.column.astype(np.int32), rays.time.astype(np.float64),
-                    reported, inten, label.astype(np.int32))
+        return Scan(p_l @ L[:3, :3].T + L[:3, 3], ring.astype(np.int32), rays.column.astype(np.int32),
+                    rays.time.astype(np.float64), reported, inten, label.astype(np.int32))
+
+    def _cast(self, sensor: Sensor, rays: Rays, R: np.ndarray, t: np.ndarray, keyframes: np.ndarray,
+              key_times: np.ndarray, cfg: nz.NoiseConfig | None, offsets: np.ndarray, weights: np.ndarray,
+              reflectivity: float | None, tolerance: float):
+        """One return per ray: distance from the beam origin (inf = none), return
+        power, label, and the beam's range offset."""
+        s = len(offsets)
+        sub_dirs = nz.perturb_directions(rays.dirs, offsets)
+        sub_orig = np.repeat(rays.origins, s, axis=0) if s > 1 else rays.origins
+        sub_time = np.repeat(rays.time, s) if s > 1 else rays.time
+        o_w = sub_orig @ R.T + t
+        d_w = sub_dirs @ R.T
+        offset = sensor.beam_arrays["range_offset"][rays.beam] if sensor.kind == "spinning" \
+            else np.zeros(len(rays))
+        # Range limits apply to the reported range; cast a little wider and filter after noise.
+        tnear = max(0.0, sensor.min_range_m - float(offset.max()) - 1e-3)
+        tfar = sensor.max_range_m + 1e-3
+        hits, bins, poses = cast_rolling(self.scene, self.body_id, keyframes, key_times, o_w, d_w,
+                                         sub_time, tnear, tfar, tolerance)
+        dist, cos_inc = self._refine(o_w, d_w, hits, bins, poses)
+        label = np.where(hits.geom == INVALID_ID, -1, hits.geom.astype(np.int64))
+        refl = np.array([sensor.intensity.body_reflectivity if reflectivity is None else reflectivity]
+                        + [sensor.intensity.background_reflectivity if r is None else r
+                           for _, _, r in self.extras])
+        power = nz.return_signal(refl[np.maximum(label, 0)], cos_inc, dist)
+        if s > 1:
+            dist, power, label = nz.mix_footprint(dist.reshape(-1, s), power.reshape(-1, s),
+                                                  label.reshape(-1, s), weights, cfg.mix_distance_m)
+        return dist, power, label, offset
 
     def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray,
                 poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -227,7 +227,11 @@ def load_sensor(source: str | Path, overrides: dict[str, Any] | None = None) -> 
     elif path.suffix.lower() in (".yaml", ".yml"):
         raw = load_yaml(path)
         if isinstance(raw, dict) and "lasers" in raw:
-            data = velodyne_sensor_dict(raw, path)
+            # The rate sets the number of firing cycles (columns) per frame.
+            rate = (overrides or {}).get("rate_hz", 10.0)
+            if not isinstance(rate, (int, float)) or isinstance(rate, bool) or not 0 < rate <= 100:
+                raise InputError(f"rate_hz: expected a rate in (0, 100] Hz, got {rate!r}")
+            data = velodyne_sensor_dict(raw, path, rate_hz=float(rate))
         elif isinstance(raw, dict):
             data = raw
         else:

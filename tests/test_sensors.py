@@ -360,3 +360,24 @@ def test_save_load_round_trip_and_overrides(tmp_path):
     assert u.noise.range_sigma_m == 0.05 and u.rate_hz == 5.0 and u.noise.divergence_rad == s.noise.divergence_rad
     with pytest.raises(InputError, match="noise.range_sigma_m"):
         load_sensor("velodyne-hdl-64e", {"noise.range_sigma_m": -1.0})
+
+
+def test_velodyne_rate_sets_columns(tmp_path):
+    import yaml
+    lasers = [{"laser_id": i, "rot_correction": 0.0, "vert_correction": 0.01 * i} for i in range(16)]
+    p = _write(tmp_path, "vlp.yaml", yaml.safe_dump({"lasers": lasers}))
+    s = load_sensor(p, {"rate_hz": 20})
+    # 1 / (20 Hz * 55.296 us) = 904.2 firing cycles per turn.
+    assert s.rate_hz == 20.0 and s.columns == 904
+    with pytest.raises(InputError, match="rate_hz"):
+        load_sensor(p, {"rate_hz": -5})
+
+
+def test_package_imports_lazily():
+    import subprocess
+    import sys
+    code = ("import sys, simulate.layout, simulate; assert 'simulate.embree' not in sys.modules; "
+            "assert 'simulate.scan' not in sys.modules; simulate.scan_mesh; "
+            "assert 'simulate.embree' in sys.modules; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "ok", out.stderr
