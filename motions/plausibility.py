@@ -36,8 +36,9 @@ class PlausibilityConfig:
     ground_tolerance: float = field(default=0.02, metadata=rng(0.0, 0.5))
     # The median frame's lowest vertex may hover this high (jumps lift it only for a while).
     float_tolerance: float = field(default=0.05, metadata=rng(0.0, 10.0))
-    # A foot vertex below this height (m) is in contact with the ground.
-    contact_height: float = field(default=0.03, metadata=rng(0.001, 0.5))
+    # A foot vertex below this height (m) is in contact with the ground: under the 1.3–1.6 cm
+    # minimum toe clearance of a swinging foot in human gait, so a skimming toe is not a stance.
+    contact_height: float = field(default=0.01, metadata=rng(0.001, 0.5))
     # Horizontal speed (m/s) of a foot's stance vertices that counts as skating ...
     skate_speed: float = field(default=0.3, metadata=rng(0.0, 10.0, lo_open=True))
     # ... and the share of stance foot-frames allowed above it.
