@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,8 @@ CONFIG_NAME = "simulate_config.yaml"
 CHUNK_DIR = "chunks"
 SHARD_MANIFEST = "shard.json"
 COMPLETE_MANIFEST = "complete.json"
+# Clips drawn for a sequence before giving up on keeping its path within range.
+CLIP_ATTEMPTS = 4
 # Geometry ids in a scan: the subject is 0 (simulate.scan); then these, in order.
 GROUND_LABEL = 1
 
@@ -332,22 +335,29 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     betas = ctx.subject_betas[subject]
     period = ctx.frame_period
     n = plan.frames
-    seconds = (n - 1) / ctx.fps + period
-    clip, start = _draw_clip(ctx, g_motion, seconds, betas)
-    # A recording shorter than asked gives a shorter sequence.
-    n = min(n, int(np.floor((clip.duration - start - period) * ctx.fps + 1e-9)) + 1)
-    if n < 1:
-        raise InputError(f"{clip.source or clip.kind}: the clip lasts {clip.duration:.2f} s, shorter than "
-                         f"one {period:.3f} s sweep")
-    starts = np.arange(n) / ctx.fps
-    seconds = starts[-1] + period
-    j0 = ctx.body.rest_joints(betas)[0]
-
     mount = draw_mount(cfg.scene.mount, g_place)
-    pose_s, trans_s = sample_clip(clip.pose, clip.trans, clip.fps, start + starts)
-    pelvis = trans_s + j0
-    placement = place_subject(cfg.scene.placement, pelvis, 0.0, pose_s[0, :3], mount, g_place,
-                              what=f"sequence {plan.name} ({clip.kind or clip.source})")
+    j0 = ctx.body.rest_joints(betas)[0]
+    asked = n
+    # A clip whose path cannot stay within the distance range is replaced by another draw.
+    for attempt in range(CLIP_ATTEMPTS):
+        seconds = (asked - 1) / ctx.fps + period
+        clip, start = _draw_clip(ctx, g_motion, seconds, betas)
+        # A recording shorter than asked gives a shorter sequence.
+        n = min(asked, int(np.floor((clip.duration - start - period) * ctx.fps + 1e-9)) + 1)
+        if n < 1:
+            raise InputError(f"{clip.source or clip.kind}: the clip lasts {clip.duration:.2f} s, shorter than "
+                             f"one {period:.3f} s sweep")
+        starts = np.arange(n) / ctx.fps
+        seconds = starts[-1] + period
+        pose_s, trans_s = sample_clip(clip.pose, clip.trans, clip.fps, start + starts)
+        pelvis = trans_s + j0
+        try:
+            placement = place_subject(cfg.scene.placement, pelvis, 0.0, pose_s[0, :3], mount, g_place,
+                                      what=f"sequence {plan.name} ({clip.kind or clip.source})")
+            break
+        except InputError:
+            if attempt == CLIP_ATTEMPTS - 1:
+                raise
     # Rolling shutter: the body's keyframes bracket the time window in which rays can
     # reach it (a few ms for a person at 12-28 m), so linear interpolation between them
     # is exact to well under a millimetre even for swinging limbs.
@@ -499,6 +509,7 @@ def load_chunk(path: Path) -> dict[str, Any]:
 # ------------------------------------------------------------------ running
 
 _WORKER: Context | None = None
+_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _init_worker(cfg_dict: dict) -> None:
@@ -560,10 +571,20 @@ def generate(cfg: SimulateConfig, out: str | Path, *, resume: bool = False, shar
         else:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor, as_completed
-            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                     initializer=_init_worker, initargs=(to_dict(cfg),)) as pool:
-                for fut in as_completed([pool.submit(_work, str(out), p) for p in todo]):
-                    bar.update(fut.result())
+            # One BLAS thread per worker: the workers already fill the cores.
+            saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+            os.environ.update({k: "1" for k in _THREAD_VARS})
+            try:
+                with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_init_worker, initargs=(to_dict(cfg),)) as pool:
+                    for fut in as_completed([pool.submit(_work, str(out), p) for p in todo]):
+                        bar.update(fut.result())
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
     finally:
         bar.close()
     if part[1] > 1:

@@ -322,3 +322,37 @@ def test_cli_simulate_and_merge(assets, tmp_path, capsys):
     assert "not found" in capsys.readouterr().err
     assert cli_main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "a")]) == 2
     assert cli_main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "a"), "--resume"]) == 0
+
+
+def test_imu_of_a_body_standing_still_reads_gravity(assets, tmp_path):
+    T = 60
+    pose = np.zeros((T, 72))
+    pose[:, 16 * 3 + 2], pose[:, 17 * 3 + 2] = -1.2, 1.2
+    MotionClip(pose, np.zeros((T, 3)), 30.0, kind="stand").save(tmp_path / "stand.npz")
+    cfg = _cfg(assets, output={"imu": True, "summary": False},
+               **{"motions.clips": [str(tmp_path / "stand.npz")], "train.sequences": 1, "test.sequences": 0,
+                  "train.frames": 12})
+    generate(cfg, tmp_path / "imu", progress=False)
+    d = read_split(tmp_path / "imu/lidarcap_train.hdf5", ["imu_acc", "imu_gyro"])
+    # At rest an accelerometer reads the specific force: 9.81 m/s² straight up, whatever its axes.
+    np.testing.assert_allclose(np.linalg.norm(d["imu_acc"], axis=-1), 9.81, atol=1e-6)
+    np.testing.assert_allclose(d["imu_gyro"], 0.0, atol=1e-9)
+
+
+def test_shipped_configs_load_with_their_documented_sizes():
+    root = Path(__file__).resolve().parent.parent / "configs" / "simulate"
+    quick = dataset.load_simulate_config(root / "quick.yaml")
+    assert quick.train.sequences * quick.train.frames + quick.test.sequences * quick.test.frames <= 200
+    assert quick.train.sequences > 0 and quick.test.sequences > 0
+    lh = dataset.load_simulate_config(root / "lidarhuman26m.yaml")
+    assert lh.test.sequences * lh.test.frames == 24000
+    assert lh.train.sequences * lh.train.frames + 24000 == 184000
+    assert lh.scene.mount.heights == [4.9, 5.7, 6.5] and len(lh.motions.kinds) == 20
+
+
+@pytest.mark.slow
+def test_quick_config_runs(tmp_path):
+    root = Path(__file__).resolve().parent.parent / "configs" / "simulate"
+    summary = generate(dataset.load_simulate_config(root / "quick.yaml"), tmp_path / "q", progress=False)
+    assert summary["splits"]["train"]["frames"] > 0 and summary["splits"]["test"]["frames"] > 0
+    assert (tmp_path / "q/lidarcap_train.hdf5").is_file() and (tmp_path / "q/lidarcap_test.hdf5").is_file()

@@ -1,0 +1,163 @@
+"""End-to-end dataset generation speed: OS1-128 1024x10, the free body walking at 12-28 m.
+
+Figures, all measured in this run:
+- sequence: frames/s of `simulate.dataset.simulate_sequence` in one process (sampling the
+  clip at the firing windows, batched skinning, BVH refit, culled cast, noise, crop,
+  labels, 512-point fix), with a breakdown by stage; the motion clip is made once
+  beforehand and read from a file, so clip synthesis is not counted;
+- generate: frames/s of a whole `generate` run with 2 worker processes (process start,
+  chunk files, HDF5, release layout and summary included);
+- baseline: the same frames done plainly: `body.forward` at sweep start and end,
+  every ray of the frame cast (`cull=False`), same noise and crop.
+The last line is `frames_per_s=<x> speedup_vs_plain=<y>` (x: the sequence figure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def _config(clip_path: Path, sequences: int, frames: int, **extra):
+    from lidarcap.config import from_dict
+    from simulate.dataset import SimulateConfig
+
+    data = {"seed": 0, "sensor": "ouster-os1-128", "motions": {"kinds": [], "clips": [str(clip_path)]},
+            "train": {"sequences": sequences, "frames": frames}, "test": {"sequences": 0},
+            "scene": {"placement": {"distance": "uniform", "range": [12.0, 28.0]}},
+            "output": {"release": False, "summary": False}}
+    data.update(extra)
+    return from_dict(SimulateConfig, data)
+
+
+def make_walk(path: Path, seconds: float) -> Path:
+    from motions.library import make_clip
+
+    make_clip("walking", seconds, 30.0, 0, turning=25.0).save(path)
+    return path
+
+
+class _Timers:
+    """Wraps functions to add up their wall time."""
+
+    def __init__(self):
+        self.total = defaultdict(float)
+        self._undo = []
+
+    def wrap(self, owner, name: str, label: str) -> None:
+        fn = getattr(owner, name)
+
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.total[label] += time.perf_counter() - t0
+        setattr(owner, name, timed)
+        self._undo.append((owner, name, fn))
+
+    def restore(self) -> None:
+        for owner, name, fn in reversed(self._undo):
+            setattr(owner, name, fn)
+
+
+def bench_sequence(cfg, repeat: int) -> dict:
+    import simulate.dataset as ds
+    from simulate.scan import Scanner
+    from simulate.skinning import FixedShapeSkinner
+
+    ctx = ds.Context(cfg)
+    plans = ds.plan_sequences(cfg)
+    ds.simulate_sequence(ctx, plans[0])                      # warm: clip file, skinner, Embree
+    timers = _Timers()
+    timers.wrap(Scanner, "scan", "scan (refit + culled cast + noise)")
+    timers.wrap(FixedShapeSkinner, "vertices", "skinning")
+    timers.wrap(FixedShapeSkinner, "heights", "grounding")
+    timers.wrap(ds, "_firing_windows", "firing windows")
+    timers.wrap(ds, "crop_person", "crop")
+    frames, points = 0, []
+    t0 = time.perf_counter()
+    try:
+        for _ in range(repeat):
+            for plan in plans:
+                r = ds.simulate_sequence(ctx, plan)
+                frames += r["meta"]["frames"]
+                points += [len(p) for p in r["ragged"]["raw_points"]]
+    finally:
+        timers.restore()
+    wall = time.perf_counter() - t0
+    parts = {k: round(v / frames * 1e3, 4) for k, v in timers.total.items()}
+    parts["other"] = round(wall / frames * 1e3 - sum(parts.values()), 4)
+    return {"frames": frames, "seconds": round(wall, 3), "frames_per_s": frames / wall,
+            "ms_per_frame": parts, "mean_points": float(np.mean(points)) if points else 0.0}
+
+
+def bench_generate(cfg, workers: int) -> dict:
+    from simulate.dataset import generate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        summary = generate(cfg, Path(tmp) / "out", workers=workers, progress=False)
+        wall = time.perf_counter() - t0
+    frames = summary["splits"]["train"]["frames"]
+    return {"workers": workers, "frames": frames, "seconds": round(wall, 3), "frames_per_s": frames / wall}
+
+
+def bench_plain(cfg, frames: int) -> dict:
+    """Every frame done the plain way: full skinning twice, every ray of the frame cast."""
+    import simulate.dataset as ds
+    from simulate.frames import sample_clip
+    from simulate.scan import Scanner
+    from simulate.scene import draw_mount, ground_mesh, place_subject, to_sensor
+    from simulate.segment import crop_person
+
+    ctx = ds.Context(cfg)
+    clip = ctx.clip_file(Path(cfg.motions.clips[0]))
+    gen = np.random.default_rng(0)
+    body, sensor, period = ctx.body, ctx.sensor, ctx.frame_period
+    mount = draw_mount(cfg.scene.mount, gen)
+    starts = np.arange(frames) / ctx.fps
+    pose, trans = sample_clip(clip.pose, clip.trans, clip.fps, np.concatenate([starts, starts + period]))
+    j0 = body.rest_joints()[0]
+    pl = place_subject(cfg.scene.placement, trans[:frames] + j0, 0.0, pose[0, :3], mount, gen)
+    R, t = pl.clip_to_sensor()
+    ground = to_sensor(ground_mesh(cfg.scene.ground), mount)
+    scanner = Scanner(body.faces, body.num_vertices, [(ground.vertices, ground.faces)])
+    up = np.linalg.inv(mount.site_to_sensor()[0]).T @ [0.0, 0.0, 1.0]
+    t0 = time.perf_counter()
+    for k in range(frames):
+        v = body.forward(pose[[k, frames + k]], None, trans[[k, frames + k]]).vertices @ R.T + t
+        scan = scanner.scan(sensor, v, noise=ctx.noise, seed=k, times=[0.0, period], cull=False)
+        crop_person(scan.points, scan.label, cfg.crop, expected=(trans[k] + j0) @ R.T + t,
+                    ground=(up, mount.height), gen=gen)
+    wall = time.perf_counter() - t0
+    return {"frames": frames, "seconds": round(wall, 3), "frames_per_s": frames / wall}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a short run (under 30 s)")
+    args = ap.parse_args()
+    seqs, frames, repeat, plain = (2, 100, 1, 20) if args.quick else (8, 250, 2, 100)
+    print(f"# cpu cores: {os.cpu_count()}; quick: {args.quick}")
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = make_walk(Path(tmp) / "walk.npz", frames / 10.0 + 1.0)
+        cfg = _config(clip, seqs, frames)
+        seq = bench_sequence(cfg, repeat)
+        print("sequence:", json.dumps(seq))
+        if not args.quick:
+            print("generate:", json.dumps(bench_generate(cfg, workers=2)))
+        base = bench_plain(cfg, plain)
+        print("plain:", json.dumps(base))
+    print(f"frames_per_s={seq['frames_per_s']:.1f} speedup_vs_plain={seq['frames_per_s'] / base['frames_per_s']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
