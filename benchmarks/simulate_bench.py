@@ -156,7 +156,8 @@ def _pooled(faces, v, o, d, repeat: int) -> dict:
     es = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(es, v.astype(np.float32)[faces])
     o32, d32 = o.astype(np.float32), d.astype(np.float32)
-    scene.intersect(o, d)
+    scene.intersect(o, d)                 # both scenes build their BVH on first use
+    es.run(o32, d32, query="DISTANCE")
     ours = raw = 0.0
     for r in range(max(3, repeat // 4)):
         t0 = time.perf_counter()

@@ -185,10 +185,17 @@ class Scene:
 
     def set_vertices(self, geom_id: int, vertices: np.ndarray) -> None:
         """Move the vertices of a mesh (same count); the next query refits."""
-        vbuf = self._vertex_buffers[geom_id]
-        if vertices.shape != (len(vbuf) - 1, 3):
-            raise ValueError(f"expected vertices of shape {(len(vbuf) - 1, 3)}, got {vertices.shape}")
-        vbuf[:-1] = vertices
+        vbuf = self.vertex_buffer(geom_id)
+        if vertices.shape != vbuf.shape:
+            raise ValueError(f"expected vertices of shape {vbuf.shape}, got {vertices.shape}")
+        vbuf[:] = vertices
+        self.vertices_changed(geom_id)
+
+    def vertex_buffer(self, geom_id: int) -> np.ndarray:
+        """The (V,3) float32 vertex array Embree reads; write it, then call `vertices_changed`."""
+        return self._vertex_buffers[geom_id][:-1]
+
+    def vertices_changed(self, geom_id: int) -> None:
         geom = self._geoms[geom_id]
         self._lib.rtcUpdateGeometryBuffer(geom, _RTC_BUFFER_TYPE_VERTEX, 0)
         self._lib.rtcCommitGeometry(geom)

@@ -201,47 +201,67 @@ def time_bins(times: np.ndarray, max_speed: float, tolerance: float) -> tuple[np
     return inverse, 0.5 * (tmin + tmax)
 
 
-def interpolate_keyframes(keyframes: np.ndarray, key_times: np.ndarray, t: float,
-                          deltas: np.ndarray | None = None) -> np.ndarray:
-    """Vertices at time t, linear between keyframes, held outside their range.
-    `deltas` = np.diff(keyframes, axis=0) when already computed."""
-    if len(keyframes) == 1 or t <= key_times[0]:
-        return keyframes[0]
-    if t >= key_times[-1]:
-        return keyframes[-1]
-    j = int(np.searchsorted(key_times, t, side="right")) - 1
-    w = (t - key_times[j]) / (key_times[j + 1] - key_times[j])
-    step = keyframes[j + 1] - keyframes[j] if deltas is None else deltas[j]
-    return keyframes[j] + w * step
+class Keyframes:
+    """Body vertices (K,V,3) at increasing times (K,), linear in between and held
+    outside their range."""
+
+    def __init__(self, vertices: np.ndarray, times: np.ndarray):
+        self.vertices = vertices
+        self.times = times
+        self.deltas = np.diff(vertices, axis=0)
+
+    def segment(self, t: float) -> tuple[int, float]:
+        """(j, w): the vertices at t are vertices[j] + w * deltas[j]."""
+        k = len(self.times)
+        if k == 1 or t <= self.times[0]:
+            return 0, 0.0
+        if t >= self.times[-1]:
+            return k - 2, 1.0
+        j = int(np.searchsorted(self.times, t, side="right")) - 1
+        return j, float((t - self.times[j]) / (self.times[j + 1] - self.times[j]))
+
+    def at(self, j: int, w: float, index=slice(None)) -> np.ndarray:
+        """Vertices (or vertices[index]) at segment j, weight w, in float64."""
+        if w == 0.0:
+            return self.vertices[j][index]
+        return self.vertices[j][index] + w * self.deltas[j][index]
+
+    def write(self, j: int, w: float, out: np.ndarray) -> None:
+        """Vertices at (j, w) written into `out` (any float dtype) without temporaries."""
+        if w == 0.0:
+            out[:] = self.vertices[j]
+        else:
+            np.multiply(self.deltas[j], w, out=out, casting="same_kind")
+            out += self.vertices[j]
+
+    def max_speed(self) -> float:
+        """An upper bound on any vertex's speed (m/s)."""
+        if len(self.deltas) == 0:
+            return 0.0
+        d = self.deltas.reshape(len(self.deltas), -1)
+        step = np.maximum(d.max(axis=1), -d.min(axis=1))        # largest coordinate change per segment
+        return float(np.max(np.sqrt(3.0) * step / np.diff(self.times)))
 
 
-def max_vertex_speed(deltas: np.ndarray, key_times: np.ndarray) -> float:
-    """An upper bound on any vertex's speed (m/s) from keyframe `deltas` (K-1, V, 3)."""
-    if len(deltas) == 0:
-        return 0.0
-    d = deltas.reshape(len(deltas), -1)
-    step = np.maximum(d.max(axis=1), -d.min(axis=1))            # largest coordinate change per segment
-    return float(np.max(np.sqrt(3.0) * step / np.diff(key_times)))
-
-
-def cast_rolling(scene: Scene, body_id: int, keyframes: np.ndarray, key_times: np.ndarray,
-                 origins: np.ndarray, dirs: np.ndarray, times: np.ndarray, tnear: float, tfar: float,
-                 tolerance: float) -> tuple[Hits, np.ndarray, list[np.ndarray]]:
+def cast_rolling(scene: Scene, body_id: int, keys: Keyframes, origins: np.ndarray, dirs: np.ndarray,
+                 times: np.ndarray, tnear: float, tfar: float,
+                 tolerance: float) -> tuple[Hits, np.ndarray, list[tuple[int, float]]]:
     """Cast world-frame rays with the body at each ray's firing time.
 
-    Returns the hits, the bin index of each ray and the body vertices used per bin.
+    Returns the hits, the time bin of each ray and the keyframe (segment, weight) per bin.
     """
     n = len(times)
     dist = np.full(n, np.inf)
     geom = np.full(n, INVALID_ID, dtype=np.uint32)
     prim = np.zeros(n, dtype=np.uint32)
-    deltas = np.diff(keyframes, axis=0)
-    bins, mids = time_bins(times, max_vertex_speed(deltas, key_times), tolerance)
+    bins, mids = time_bins(times, keys.max_speed(), tolerance)
     poses = []
+    buf = scene.vertex_buffer(body_id)
     for b, t in enumerate(mids):
-        verts = interpolate_keyframes(keyframes, key_times, t, deltas)
-        poses.append(verts)
-        scene.set_vertices(body_id, verts)
+        jw = keys.segment(t)
+        poses.append(jw)
+        keys.write(*jw, out=buf)
+        scene.vertices_changed(body_id)
         sel = np.flatnonzero(bins == b) if len(mids) > 1 else slice(None)
         d, g, p = scene.intersect(origins[sel], dirs[sel], tnear, tfar)
         dist[sel], geom[sel], prim[sel] = d, g, p

@@ -20,7 +20,7 @@ from lidarcap.config import from_dict
 from lidarcap.errors import InputError
 from simulate import noise as nz
 from simulate.embree import INVALID_ID, Scene
-from simulate.raycast import Rays, cast_rolling, culled_rays, frame_rays
+from simulate.raycast import Keyframes, Rays, cast_rolling, culled_rays, frame_rays
 from simulate.sensors import Sensor
 
 # Rolling-shutter bins: no vertex moves more than this between a ray's firing
@@ -213,9 +213,10 @@ class Scanner:
         # Range limits apply to the reported range; cast a little wider and filter after noise.
         tnear = max(0.0, sensor.min_range_m - float(offset.max()) - 1e-3)
         tfar = sensor.max_range_m + 1e-3
-        hits, bins, poses = cast_rolling(self.scene, self.body_id, keyframes, key_times, o_w, d_w,
-                                         sub_time, tnear, tfar, tolerance)
-        dist, cos_inc = self._refine(o_w, d_w, hits, bins, poses)
+        keys = Keyframes(keyframes, key_times)
+        hits, bins, poses = cast_rolling(self.scene, self.body_id, keys, o_w, d_w, sub_time, tnear, tfar,
+                                         tolerance)
+        dist, cos_inc = self._refine(o_w, d_w, hits, bins, keys, poses)
         label = np.where(hits.geom == INVALID_ID, -1, hits.geom.astype(np.int64))
         refl = np.array([sensor.intensity.body_reflectivity if reflectivity is None else reflectivity]
                         + [sensor.intensity.background_reflectivity if r is None else r
@@ -226,8 +227,8 @@ class Scanner:
                                                   label.reshape(-1, s), weights, cfg.mix_distance_m)
         return dist, power, label, offset
 
-    def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray,
-                poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray, keys: Keyframes,
+                poses: list[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray]:
         """Float64 hit distances and cos(incidence) from the hit triangles' planes
         (Embree works in float32)."""
         dist = hits.dist.astype(np.float64)
@@ -244,7 +245,7 @@ class Scanner:
             bb = bins[hb] if len(poses) > 1 else np.zeros(len(hb), np.int64)
             for b in np.unique(bb):
                 sel = np.flatnonzero(body)[bb == b]
-                tri[sel] = poses[b][self.faces[p[sel]]]
+                tri[sel] = keys.at(*poses[b], index=self.faces[p[sel]])
         for k, tris in enumerate(self._extra_tris):
             sel = np.flatnonzero(g == k + 1)
             tri[sel] = tris[p[sel]]
