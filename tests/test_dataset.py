@@ -356,3 +356,24 @@ def test_quick_config_runs(tmp_path):
     summary = generate(dataset.load_simulate_config(root / "quick.yaml"), tmp_path / "q", progress=False)
     assert summary["splits"]["train"]["frames"] > 0 and summary["splits"]["test"]["frames"] > 0
     assert (tmp_path / "q/lidarcap_train.hdf5").is_file() and (tmp_path / "q/lidarcap_test.hdf5").is_file()
+
+
+def test_other_people_only_occlude_the_subject(assets, tmp_path):
+    base = {"train.sequences": 2, "test.sequences": 0, "train.frames": 16}
+    generate(_cfg(assets, **base), tmp_path / "alone", progress=False)
+    crowd = _cfg(assets, **base, **{"scene.others": {"count": [2, 2], "bearing_spread_deg": 2.0,
+                                                     "min_separation": 0.8}})
+    summary = generate(crowd, tmp_path / "crowd", progress=False)
+    a = read_split(tmp_path / "alone/lidarcap_train.hdf5", ["raw_points", "raw_label", "pose", "is_pad"])
+    c = read_split(tmp_path / "crowd/lidarcap_train.hdf5", ["raw_points", "raw_label", "pose", "is_pad"])
+    import json
+    with h5py.File(tmp_path / "crowd/lidarcap_train.hdf5") as h5:
+        metas = json.loads(h5.attrs["sequences"])
+    assert sum(m["others"] for m in metas) >= 1
+    # The subject's own draws do not depend on the crowd: same labels, and a crowd can only hide points.
+    np.testing.assert_array_equal(a["pose"], c["pose"])
+    for pa, pc in zip(a["raw_points"], c["raw_points"]):
+        assert len(pc) <= len(pa)
+    assert any(len(pc) < len(pa) for pa, pc in zip(a["raw_points"], c["raw_points"]))   # someone stepped in front
+    assert all((lab == 0).all() for lab in c["raw_label"])
+    assert summary["splits"]["train"]["frames"] == 32
