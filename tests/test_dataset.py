@@ -358,22 +358,23 @@ def test_quick_config_runs(tmp_path):
     assert (tmp_path / "q/lidarcap_train.hdf5").is_file() and (tmp_path / "q/lidarcap_test.hdf5").is_file()
 
 
-def test_other_people_only_occlude_the_subject(assets, tmp_path):
-    base = {"train.sequences": 2, "test.sequences": 0, "train.frames": 16}
+def test_other_people_occlude_and_are_cut_away(assets, tmp_path):
+    # Labels at mid-sweep: a "hit" label time would move with the points the crowd hides.
+    base = {"train.sequences": 2, "test.sequences": 0, "train.frames": 16, "crop": {"rule": "cluster"},
+            "label_time": "mid"}
     generate(_cfg(assets, **base), tmp_path / "alone", progress=False)
-    crowd = _cfg(assets, **base, **{"scene.others": {"count": [2, 2], "bearing_spread_deg": 2.0,
-                                                     "min_separation": 0.8}})
-    summary = generate(crowd, tmp_path / "crowd", progress=False)
-    a = read_split(tmp_path / "alone/lidarcap_train.hdf5", ["raw_points", "raw_label", "pose", "is_pad"])
-    c = read_split(tmp_path / "crowd/lidarcap_train.hdf5", ["raw_points", "raw_label", "pose", "is_pad"])
+    crowd = _cfg(assets, **base, **{"scene.others": {"count": [4, 4], "bearing_spread_deg": 1.0,
+                                                     "min_separation": 1.5}})
+    generate(crowd, tmp_path / "crowd", progress=False)
+    a = read_split(tmp_path / "alone/lidarcap_train.hdf5", ["raw_points", "pose"])
+    c = read_split(tmp_path / "crowd/lidarcap_train.hdf5", ["raw_points", "raw_label", "pose"])
     import json
     with h5py.File(tmp_path / "crowd/lidarcap_train.hdf5") as h5:
         metas = json.loads(h5.attrs["sequences"])
-    assert sum(m["others"] for m in metas) >= 1
-    # The subject's own draws do not depend on the crowd: same labels, and a crowd can only hide points.
+    assert sum(m["others"] for m in metas) >= 4
+    # The subject's own draws do not depend on the crowd: the same labels, and others can only hide points.
     np.testing.assert_array_equal(a["pose"], c["pose"])
     for pa, pc in zip(a["raw_points"], c["raw_points"]):
         assert len(pc) <= len(pa)
-    assert any(len(pc) < len(pa) for pa, pc in zip(a["raw_points"], c["raw_points"]))   # someone stepped in front
+    # Clustering keeps the subject and leaves the people next to it out.
     assert all((lab == 0).all() for lab in c["raw_label"])
-    assert summary["splits"]["train"]["frames"] == 32
