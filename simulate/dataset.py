@@ -306,22 +306,31 @@ class _Posed:
         return self.skinner.vertices(self.pose[rows], self.trans[rows], self.R, self.t)
 
 
-def _firing_windows(sensor, pelvis_start: np.ndarray, pelvis_end: np.ndarray, reach: float) -> np.ndarray:
+def _firing_windows(sensor, pelvis_start: np.ndarray, pelvis_end: np.ndarray, reach: float,
+                    group: int = 8) -> np.ndarray:
     """(n, 2) first and last firing time (s from sweep start) of the rays that can reach a body
-    within `reach` of its pelvis during each sweep; NaN where no ray can."""
+    within `reach` of its pelvis during each sweep; NaN where no ray can.
+
+    A spinning sensor fires each direction at the same time in every sweep, so one window
+    covering `group` consecutive frames serves them all (slightly wider, still exact for
+    the keyframes); a pattern sensor's rays change from frame to frame.
+    """
     from simulate.raycast import culled_rays
 
+    if sensor.kind != "spinning":
+        group = 1
     L = np.linalg.inv(sensor.lidar_to_sensor_matrix)
     out = np.full((len(pelvis_start), 2), np.nan)
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    for k, (a, b) in enumerate(zip(pelvis_start, pelvis_end)):
-        lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
+    for k in range(0, len(pelvis_start), group):
+        ends = np.concatenate([pelvis_start[k:k + group], pelvis_end[k:k + group]])
+        lo, hi = ends.min(axis=0) - reach, ends.max(axis=0) + reach
         corners = (lo + hi) / 2 + signs * (hi - lo) / 2
         c = corners @ L[:3, :3].T + L[:3, 3]
         rays = culled_rays(sensor, c.min(axis=0), c.max(axis=0), frame_index=k)
         if len(rays):
             t0, t1 = float(rays.time.min()), float(rays.time.max())
-            out[k] = t0, max(t1, t0 + 1e-6)   # keyframe times must increase
+            out[k:k + group] = t0, max(t1, t0 + 1e-6)   # keyframe times must increase
     return out
 
 
