@@ -243,26 +243,24 @@ class Keyframes:
         return float(np.max(np.sqrt(3.0) * step / np.diff(self.times)))
 
 
-def cast_rolling(scene: Scene, body_id: int, keys: Keyframes, origins: np.ndarray, dirs: np.ndarray,
+def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.ndarray, dirs: np.ndarray,
                  times: np.ndarray, tnear: float, tfar: float,
-                 tolerance: float) -> tuple[Hits, np.ndarray, list[tuple[int, float]]]:
-    """Cast world-frame rays with the body at each ray's firing time.
+                 tolerance: float) -> tuple[Hits, np.ndarray, np.ndarray]:
+    """Cast world-frame rays with every moving mesh (geometry id, keyframes) at
+    each ray's firing time.
 
-    Returns the hits, the time bin of each ray and the keyframe (segment, weight) per bin.
+    Returns the hits, the time bin of each ray and each bin's cast time.
     """
     n = len(times)
     dist = np.full(n, np.inf)
     geom = np.full(n, INVALID_ID, dtype=np.uint32)
     prim = np.zeros(n, dtype=np.uint32)
-    bins, mids = time_bins(times, keys.max_speed(), tolerance)
-    poses = []
-    buf = scene.vertex_buffer(body_id)
+    bins, mids = time_bins(times, max(k.max_speed() for _, k in movers), tolerance)
     for b, t in enumerate(mids):
-        jw = keys.segment(t)
-        poses.append(jw)
-        keys.write(*jw, out=buf)
-        scene.vertices_changed(body_id)
+        for gid, keys in movers:
+            keys.write(*keys.segment(t), out=scene.vertex_buffer(gid))
+            scene.vertices_changed(gid)
         sel = np.flatnonzero(bins == b) if len(mids) > 1 else slice(None)
         d, g, p = scene.intersect(origins[sel], dirs[sel], tnear, tfar)
         dist[sel], geom[sel], prim[sel] = d, g, p
-    return Hits(dist, geom, prim), bins, poses
+    return Hits(dist, geom, prim), bins, mids

@@ -52,7 +52,8 @@ class Scan:
 
 
 def _as_mesh(item: Any, where: str) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """(vertices, faces[, reflectivity]) tuple or any object with .vertices/.faces (trimesh)."""
+    """(vertices, faces[, reflectivity]) tuple or any object with .vertices/.faces (trimesh).
+    Vertices (V,3) are static; keyframes (K,V,3) move with the body's `times`."""
     refl = None
     if hasattr(item, "vertices") and hasattr(item, "faces"):
         v, f = item.vertices, item.faces
@@ -62,7 +63,8 @@ def _as_mesh(item: Any, where: str) -> tuple[np.ndarray, np.ndarray, float | Non
     else:
         raise InputError(f"{where}: expected (vertices, faces), (vertices, faces, reflectivity) "
                          f"or a mesh object with .vertices and .faces")
-    return _check_vertices(v, where), _check_faces(f, len(v), where), refl
+    v = _check_vertices(v, where, keyframes=True)
+    return v, _check_faces(f, v.shape[-2], where), refl
 
 
 def _check_vertices(v: Any, where: str, keyframes: bool = False, finite: bool = True) -> np.ndarray:
@@ -114,7 +116,12 @@ _CORNERS = np.array([[i & 1, i & 2, i & 4] for i in range(8)], dtype=bool)
 
 
 class Scanner:
-    """An Embree scene with one deformable body and static meshes, for one sensor."""
+    """An Embree scene with a deformable body and other meshes, for any sensor.
+
+    `extra_meshes` with (V,3) vertices are static. Those given as keyframes
+    (K,V,3) are deformable too (other people): their topology is fixed here and
+    their vertices come with each `scan` call (`extra_vertices`).
+    """
 
     def __init__(self, faces: np.ndarray, num_vertices: int,
                  extra_meshes: Sequence[Any] | None = None):
@@ -123,28 +130,36 @@ class Scanner:
         self.scene = Scene()
         self.body_id = self.scene.add_mesh(np.zeros((num_vertices, 3)), self.faces, dynamic=True)
         self.extras = [_as_mesh(m, f"extra_meshes[{i}]") for i, m in enumerate(extra_meshes or ())]
+        self.dynamic = [i for i, (v, _, _) in enumerate(self.extras) if v.ndim == 3]
         for v, f, _ in self.extras:
-            self.scene.add_mesh(v, f)
-        # Triangle corner positions of the static meshes, for exact float64 hit distances.
-        self._extra_tris = [v[f] for v, f, _ in self.extras]
+            if v.ndim == 3:
+                self.scene.add_mesh(np.zeros(v.shape[1:]), f, dynamic=True)
+            else:
+                self.scene.add_mesh(v, f)
+        # Triangle corners of the static meshes, for exact float64 hit distances.
+        self._extra_tris = [v[f] if v.ndim == 2 else None for v, f, _ in self.extras]
 
     def matches(self, faces: np.ndarray, num_vertices: int, extra_meshes: Sequence[Any] | None) -> bool:
         extra_meshes = list(extra_meshes or ())
         if num_vertices != self.num_vertices or faces.shape != self.faces.shape \
                 or not np.array_equal(faces, self.faces) or len(extra_meshes) != len(self.extras):
             return False
-        for item, (v, f, refl) in zip(extra_meshes, self.extras):
-            ev, ef, er = _as_mesh(item, "extra_meshes")
-            if er != refl or ev.shape != v.shape or ef.shape != f.shape \
-                    or not np.array_equal(ev, v) or not np.array_equal(ef, f):
+        for i, (item, (v, f, refl)) in enumerate(zip(extra_meshes, self.extras)):
+            ev, ef, er = _as_mesh(item, f"extra_meshes[{i}]")
+            if er != refl or ev.ndim != v.ndim or ev.shape[-2] != v.shape[-2] or ef.shape != f.shape \
+                    or not np.array_equal(ef, f) or (v.ndim == 2 and not np.array_equal(ev, v)):
                 return False
         return True
 
     def scan(self, sensor: Sensor, vertices: np.ndarray, noise: Any = None, seed: int = 0,
              times: np.ndarray | None = None, pose: np.ndarray | None = None, *,
              frame_index: int = 0, cull: bool = True, reflectivity: float | None = None,
-             motion_tolerance_m: float = MOTION_TOLERANCE_M) -> Scan:
+             motion_tolerance_m: float = MOTION_TOLERANCE_M,
+             extra_vertices: Sequence[np.ndarray] | None = None) -> Scan:
+        """One sweep; `extra_vertices` holds the current (V,3) or (K,V,3) vertices of
+        each deformable extra mesh, in order (K as for the body)."""
         keyframes, key_times = _keyframes(vertices, times, self.num_vertices)
+        movers = [(self.body_id, Keyframes(keyframes, key_times))] + self._movers(extra_vertices, key_times)
         cfg = resolve_noise(sensor, noise)
         world_from_sensor = _check_pose(pose)
         world_from_lidar = world_from_sensor @ sensor.lidar_to_sensor_matrix
@@ -168,8 +183,8 @@ class Scanner:
         if len(rays) == 0:
             return Scan.empty()
 
-        dist, power, label, offset = self._cast(sensor, rays, R, t, keyframes, key_times, cfg, offsets,
-                                                weights, reflectivity, motion_tolerance_m)
+        dist, power, label, offset = self._cast(sensor, rays, R, t, movers, cfg, offsets, weights,
+                                                reflectivity, motion_tolerance_m)
         got = np.isfinite(dist)
         rays, dist, power, label, offset = rays.take(got), dist[got], power[got], label[got], offset[got]
         reported = dist + offset
@@ -197,9 +212,27 @@ class Scanner:
         return Scan(p_l @ L[:3, :3].T + L[:3, 3], ring.astype(np.int32), rays.column.astype(np.int32),
                     rays.time.astype(np.float64), reported, inten, label.astype(np.int32))
 
-    def _cast(self, sensor: Sensor, rays: Rays, R: np.ndarray, t: np.ndarray, keyframes: np.ndarray,
-              key_times: np.ndarray, cfg: nz.NoiseConfig | None, offsets: np.ndarray, weights: np.ndarray,
-              reflectivity: float | None, tolerance: float):
+    def _movers(self, extra_vertices: Sequence[np.ndarray] | None,
+                key_times: np.ndarray) -> list[tuple[int, Keyframes]]:
+        if not self.dynamic:
+            return []
+        if extra_vertices is None or len(extra_vertices) != len(self.dynamic):
+            raise InputError(f"extra_vertices: expected the vertices of {len(self.dynamic)} deformable "
+                             f"extra mesh(es), got {0 if extra_vertices is None else len(extra_vertices)}")
+        out = []
+        for i, v in zip(self.dynamic, extra_vertices):
+            v = _check_vertices(v, f"extra_meshes[{i}]", keyframes=True)
+            nv = self.extras[i][0].shape[1]
+            v = v[None] if v.ndim == 2 else v
+            if v.shape[1] != nv or len(v) not in (1, len(key_times)):
+                raise InputError(f"extra_meshes[{i}]: expected ({nv},3) or ({len(key_times)},{nv},3) "
+                                 f"vertices, got {v.shape}")
+            out.append((i + 1, Keyframes(v, key_times[:len(v)])))
+        return out
+
+    def _cast(self, sensor: Sensor, rays: Rays, R: np.ndarray, t: np.ndarray,
+              movers: list[tuple[int, Keyframes]], cfg: nz.NoiseConfig | None, offsets: np.ndarray,
+              weights: np.ndarray, reflectivity: float | None, tolerance: float):
         """One return per ray: distance from the beam origin (inf = none), return
         power, label, and the beam's range offset."""
         s = len(offsets)
@@ -213,10 +246,8 @@ class Scanner:
         # Range limits apply to the reported range; cast a little wider and filter after noise.
         tnear = max(0.0, sensor.min_range_m - float(offset.max()) - 1e-3)
         tfar = sensor.max_range_m + 1e-3
-        keys = Keyframes(keyframes, key_times)
-        hits, bins, poses = cast_rolling(self.scene, self.body_id, keys, o_w, d_w, sub_time, tnear, tfar,
-                                         tolerance)
-        dist, cos_inc = self._refine(o_w, d_w, hits, bins, keys, poses)
+        hits, bins, mids = cast_rolling(self.scene, movers, o_w, d_w, sub_time, tnear, tfar, tolerance)
+        dist, cos_inc = self._refine(o_w, d_w, hits, bins, movers, mids)
         label = np.where(hits.geom == INVALID_ID, -1, hits.geom.astype(np.int64))
         refl = np.array([sensor.intensity.body_reflectivity if reflectivity is None else reflectivity]
                         + [sensor.intensity.background_reflectivity if r is None else r
@@ -227,8 +258,8 @@ class Scanner:
                                                   label.reshape(-1, s), weights, cfg.mix_distance_m)
         return dist, power, label, offset
 
-    def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray, keys: Keyframes,
-                poses: list[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray]:
+    def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray,
+                movers: list[tuple[int, Keyframes]], mids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Float64 hit distances and cos(incidence) from the hit triangles' planes
         (Embree works in float32)."""
         dist = hits.dist.astype(np.float64)
@@ -239,16 +270,20 @@ class Scanner:
         tri = np.empty((len(hit), 3, 3))
         g = hits.geom[hit]
         p = hits.prim[hit].astype(np.int64)
-        body = g == self.body_id
-        if body.any():
-            hb = hit[body]
-            bb = bins[hb] if len(poses) > 1 else np.zeros(len(hb), np.int64)
+        faces = [self.faces] + [f for _, f, _ in self.extras]
+        for gid, keys in movers:
+            on = np.flatnonzero(g == gid)
+            if len(on) == 0:
+                continue
+            f = faces[gid]
+            bb = bins[hit[on]] if len(mids) > 1 else np.zeros(len(on), np.int64)
             for b in np.unique(bb):
-                sel = np.flatnonzero(body)[bb == b]
-                tri[sel] = keys.at(*poses[b], index=self.faces[p[sel]])
+                sel = on[bb == b]
+                tri[sel] = keys.at(*keys.segment(mids[b]), index=f[p[sel]])
         for k, tris in enumerate(self._extra_tris):
-            sel = np.flatnonzero(g == k + 1)
-            tri[sel] = tris[p[sel]]
+            if tris is not None:
+                sel = np.flatnonzero(g == k + 1)
+                tri[sel] = tris[p[sel]]
         e1, e2 = (tri[:, 1] - tri[:, 0]).T, (tri[:, 2] - tri[:, 0]).T
         n = np.array([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
                       e1[0] * e2[1] - e1[1] * e2[0]])
@@ -318,8 +353,9 @@ def scan_mesh(sensor: Sensor, vertices: np.ndarray, faces: np.ndarray, noise: An
 
     vertices: (V,3) static, or keyframes (K,V,3) at `times` (K,) seconds from
     frame start; each ray sees the body interpolated at its firing time.
-    extra_meshes: static (vertices, faces[, reflectivity]) tuples or trimesh
-    meshes; their points get label i + 1. Coordinates are in the sensor frame
+    extra_meshes: (vertices, faces[, reflectivity]) tuples or trimesh meshes,
+    static with (V,3) vertices or moving like the body with (K,V,3) keyframes
+    (other people); their points get label i + 1. Coordinates are in the sensor frame
     unless `pose` (4x4 world_from_sensor) is given, then in the world frame.
     noise: None (exact), True / "default" (the sensor's defaults), a dict of
     overrides or a NoiseConfig; `seed` fixes every draw.
@@ -329,5 +365,7 @@ def scan_mesh(sensor: Sensor, vertices: np.ndarray, faces: np.ndarray, noise: An
     """
     v = _check_vertices(vertices, "vertices", keyframes=True, finite=False)
     scanner = _scanner_for(faces, v.shape[-2], extra_meshes)
+    moving = [_as_mesh(extra_meshes[i], f"extra_meshes[{i}]")[0] for i in scanner.dynamic]
     return scanner.scan(sensor, v, noise=noise, seed=seed, times=times, pose=pose, frame_index=frame_index,
-                        cull=cull, reflectivity=reflectivity, motion_tolerance_m=motion_tolerance_m)
+                        cull=cull, reflectivity=reflectivity, motion_tolerance_m=motion_tolerance_m,
+                        extra_vertices=moving)

@@ -286,3 +286,31 @@ def test_out_of_range_body_gives_empty_scan():
     # A body above every beam also casts nothing.
     s = load_sensor("ouster-os2-128")
     assert len(scan_mesh(s, man.vertices(0.0, 0.0, (5.0, 0.0, 10.0)), man.faces)) == 0
+
+
+def test_moving_extra_meshes_other_people():
+    """An extra mesh given as keyframes moves like the body (rolling shutter too),
+    and a cached scene follows its new vertices on the next call."""
+    s = load_sensor("ouster-os1-64")
+    man = Mannequin()
+    body = man.vertices(0.0, np.pi, (14.0, 0.0, -1.7))
+    T = s.frame_period
+    wall = np.array([[10.0, -1.0, -1.7], [10.0, 1.0, -1.7], [10.0, 1.0, 0.5], [10.0, -1.0, 0.5]])
+    wf = np.array([[0, 1, 2], [0, 2, 3]])
+    speed = 4.0
+    keys = np.stack([wall, wall + [speed * T, 0, 0]])
+    body_keys = np.stack([body, body])
+    scan = scan_mesh(s, body_keys, man.faces, times=[0.0, T], extra_meshes=[(keys, wf)],
+                     motion_tolerance_m=1e-4)
+    on_wall = scan.label == 1
+    assert on_wall.sum() > 20
+    assert np.allclose(scan.points[on_wall, 0], 10.0 + speed * scan.time[on_wall], atol=2e-4)
+    # The wall (2 m wide at 10 m) hides the middle of the body behind it.
+    assert not np.any((scan.label == 0) & (np.abs(scan.points[:, 1]) < 0.5) & (scan.points[:, 2] < 0.4))
+    # Same topology, wall moved 1 m away: the cached scene must use the new vertices.
+    moved = scan_mesh(s, body_keys, man.faces, times=[0.0, T], extra_meshes=[(keys + [1.0, 0, 0], wf)],
+                      motion_tolerance_m=1e-4)
+    w2 = moved.label == 1
+    assert np.allclose(moved.points[w2, 0], 11.0 + speed * moved.time[w2], atol=2e-4)
+    with pytest.raises(InputError, match="extra_meshes\\[0\\]"):
+        scan_mesh(s, body_keys, man.faces, times=[0.0, T], extra_meshes=[(keys[:, :3], wf)])
