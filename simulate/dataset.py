@@ -147,8 +147,13 @@ def config_text(cfg: SimulateConfig) -> str:
 
 def input_digest(cfg: SimulateConfig) -> str:
     """SHA-256 of the resolved config and the bytes of every input file it names."""
+    from motions.body import FREE_BODY_PATH
+    from simulate.sensors import PRESET_DIR
+
     h = hashlib.sha256(config_text(cfg).encode())
-    files = [Path(cfg.sensor), Path(cfg.body)] + list(cfg.motions.clips)
+    sensor = Path(cfg.sensor) if Path(cfg.sensor).is_file() else PRESET_DIR / f"{cfg.sensor}.yaml"
+    body = FREE_BODY_PATH if cfg.body == "free" else Path(cfg.body)
+    files = [sensor, body] + list(cfg.motions.clips)
     if cfg.scene.occluders is not None:
         files.append(Path(cfg.scene.occluders))
     for p in files:

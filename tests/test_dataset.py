@@ -378,3 +378,18 @@ def test_other_people_occlude_and_are_cut_away(assets, tmp_path):
         assert len(pc) <= len(pa)
     # Clustering keeps the subject and leaves the people next to it out.
     assert all((lab == 0).all() for lab in c["raw_label"])
+
+
+def test_close_subjects_are_sampled_down_to_512(assets, tmp_path):
+    cfg = _cfg(assets, sensor_overrides={"columns": 2048},
+               **{"train.sequences": 1, "test.sequences": 0, "train.frames": 4,
+                  "scene.mount": {"heights": [1.5]},
+                  "scene.placement": {"distance": "fixed", "fixed": 3.0, "range": [2.0, 4.0]}})
+    generate(cfg, tmp_path / "near", progress=False)
+    d = read_split(tmp_path / "near/lidarcap_train.hdf5", ["points_num", "point_clouds", "raw_points", "is_pad"])
+    real = np.flatnonzero(~d["is_pad"])
+    assert all(len(d["raw_points"][i]) > NUM for i in real)
+    assert np.all(d["points_num"] == NUM)
+    for i in real:   # drawn with replacement from the frame's own points
+        raw = {tuple(p) for p in d["raw_points"][i]}
+        assert all(tuple(p) in raw for p in d["point_clouds"][i])
