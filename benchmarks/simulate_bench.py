@@ -18,10 +18,16 @@ The last line is `frames_per_s=<x> speedup_vs_full_frame=<y>`.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
-import numpy as np
+# One thread per process, as a dataset run uses one process per core: threaded BLAS in
+# the skinning step only fights the other process for the two cores.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 # SMPL canonical (Y up, facing +Z, +X left) -> sensor-site frame (z up, facing +x).
 _SMPL_TO_SITE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -102,6 +108,17 @@ def culled_batches(sensor, faces, keys) -> list[tuple[np.ndarray, np.ndarray, np
     return out
 
 
+def _best(fn, repeat: int) -> float:
+    """Fastest of `repeat` timed calls: on a shared machine the minimum is the cost
+    of the call itself, the mean also counts other processes' time slices."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def bench_cast(faces, batches, repeat: int) -> dict:
     """Identical rays through our packet tracer, embreex's C loop and a ctypes rtcIntersect1 loop."""
     from embreex import mesh_construction, rtcore_scene
@@ -116,30 +133,20 @@ def bench_cast(faces, batches, repeat: int) -> dict:
         scene.commit()
         es = rtcore_scene.EmbreeScene()
         mesh_construction.TriangleMesh(es, v.astype(np.float32)[faces])
-        o32, d32 = o.astype(np.float32), d.astype(np.float32)
         t_ours, _, _ = scene.intersect(o, d)
-        t_raw = es.run(o32, d32, query="DISTANCE")
+        t_raw = es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE")
         if not np.allclose(np.where(np.isfinite(t_ours), t_ours, -1), np.where(t_raw < 1e30, t_raw, -1),
                            atol=1e-4):
             raise RuntimeError("our tracer and embreex disagree on identical rays")
-        # Alternate the order so that load changes hit both sides alike.
-        for r in range(repeat):
-            for which in ((0, 1) if r % 2 == 0 else (1, 0)):
-                t0 = time.perf_counter()
-                if which == 0:
-                    scene.intersect(o, d)
-                    ours += time.perf_counter() - t0
-                else:
-                    es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE")
-                    raw += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        scene.intersect_one_by_one(o, d)
-        one += (time.perf_counter() - t0) * repeat
-        n_rays += len(o) * repeat
+        # Both sides get float64 rays, as the simulator holds them.
+        ours += _best(lambda: scene.intersect(o, d), repeat)
+        raw += _best(lambda: es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE"), repeat)
+        one += _best(lambda: scene.intersect_one_by_one(o, d), max(2, repeat // 4))
+        n_rays += len(o)
         hits += int(np.isfinite(t_ours).sum())
     v, o, d = batches[0]
     tile = max(1, 8192 // max(len(o), 1))
-    return {"rays_per_frame": n_rays / repeat / len(batches), "hit_fraction": hits * repeat / n_rays,
+    return {"rays_per_frame": n_rays / len(batches), "hit_fraction": hits / n_rays,
             "ours_mrays": n_rays / ours / 1e6, "embreex_mrays": n_rays / raw / 1e6,
             "intersect1_loop_mrays": n_rays / one / 1e6, "ratio_vs_embreex": raw / ours,
             "pooled": _pooled(faces, v, np.tile(o, (tile, 1)), np.tile(d, (tile, 1)), repeat)}
@@ -152,21 +159,14 @@ def _pooled(faces, v, o, d, repeat: int) -> dict:
     from simulate.embree import Scene
 
     scene = Scene()
-    scene.add_mesh(v, faces)
+    scene.add_mesh(v, faces, dynamic=True)
     es = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(es, v.astype(np.float32)[faces])
-    o32, d32 = o.astype(np.float32), d.astype(np.float32)
     scene.intersect(o, d)                 # both scenes build their BVH on first use
-    es.run(o32, d32, query="DISTANCE")
-    ours = raw = 0.0
-    for r in range(max(3, repeat // 4)):
-        t0 = time.perf_counter()
-        scene.intersect(o, d)
-        t1 = time.perf_counter()
-        es.run(o32, d32, query="DISTANCE")
-        t2 = time.perf_counter()
-        ours, raw = ours + t1 - t0, raw + t2 - t1
-    return {"rays": len(o), "ratio_vs_embreex": raw / ours, "ours_mrays": len(o) * (r + 1) / ours / 1e6}
+    es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE")
+    ours = _best(lambda: scene.intersect(o, d), repeat)
+    raw = _best(lambda: es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE"), repeat)
+    return {"rays": len(o), "ratio_vs_embreex": raw / ours, "ours_mrays": len(o) / ours / 1e6}
 
 
 def bench_full_frame(sensor, faces, keys, frames: int) -> dict:
@@ -197,9 +197,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=None, help="frames for the scan figure")
     ap.add_argument("--sensor", default="ouster-os1-128")
     args = ap.parse_args()
-    n = args.frames or (150 if args.quick else 2000)
+    n = args.frames or (120 if args.quick else 2000)
     n_full = 2 if args.quick else 20
-    repeat = 6 if args.quick else 40
+    repeat = 10 if args.quick else 30
 
     from simulate import load_sensor
 
@@ -208,7 +208,7 @@ def main() -> None:
     print(f"sensor={sensor.name} {sensor.columns}x{sensor.rate_hz:g} body={name} vertices={keys.shape[2]} "
           f"faces={len(faces)} frames={n} distance=12-28 m height=4.9-6.5 m")
 
-    batches = culled_batches(sensor, faces, keys[: min(n, 50 if args.quick else 200)])
+    batches = culled_batches(sensor, faces, keys[: min(n, 30 if args.quick else 200)])
     cast = bench_cast(faces, batches, repeat)
     print(f"cast: rays/frame={cast['rays_per_frame']:.0f} hit_fraction={cast['hit_fraction']:.2f} "
           f"ours={cast['ours_mrays']:.2f} Mrays/s embreex={cast['embreex_mrays']:.2f} Mrays/s "

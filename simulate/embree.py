@@ -5,9 +5,14 @@ body would cost a full scene build per frame. Here the vertex buffer is shared
 with a numpy array: a new pose is written into it in place and the scene is
 re-committed with RTC_BUILD_QUALITY_REFIT, which only refits the bounding boxes.
 
-Rays are traced 16 at a time with `rtcIntersect16` (Embree 4 has no stream
-API). Packets are laid out in one numpy buffer, so the only per-packet Python
-work is one ctypes call.
+Choices measured on the 2-core machine (benchmarks/simulate_bench.py):
+- Refit happens only with the scene at RTC_BUILD_QUALITY_LOW plus the DYNAMIC
+  flag (Embree's two-level builder); at MEDIUM every commit rebuilt the BVH
+  (12 ms instead of 0.3-0.6 ms for a 20k-face mesh).
+- Rays are traced 16 at a time with `rtcIntersect16` (Embree 4 has no stream
+  API): about 12x the rays/s of a ctypes loop over `rtcIntersect1`. Packets are
+  laid out in one numpy buffer, so the only per-packet Python work is one call.
+- RTC_SCENE_FLAG_ROBUST is off: it cost 35 % of the traversal time.
 """
 
 from __future__ import annotations
