@@ -384,9 +384,8 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     body = _Posed(ctx, subject, clip, start, placement, key_times)
     placement = body.placement
     subject_xy = placement.site_points(pelvis)[:, :2]
-    mid_times = key_times.reshape(-1, 2).mean(axis=1)
 
-    others: list[_Posed] = []   # other people, at the middle of each seen frame's window
+    others: list[_Posed] = []   # other people, at the same keyframe times
     lo, hi = cfg.scene.others.count
     for _ in range(int(g_others.integers(lo, hi + 1))):
         o_subject = int(g_others.integers(cfg.subjects.count))
@@ -398,7 +397,7 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
         o_pl = place_other(cfg.scene.others, cfg.scene.placement, placement, subject_xy,
                            o_trans + ctx.body.rest_joints(o_betas)[0], 0.0, o_pose[0, :3], g_others)
         if o_pl is not None and len(seen):
-            others.append(_Posed(ctx, o_subject, o_clip, o_start, o_pl, mid_times))
+            others.append(_Posed(ctx, o_subject, o_clip, o_start, o_pl, key_times))
 
     static = [to_sensor(m, mount) for m in ctx.static_site]
     Rs, _ = mount.site_to_sensor()
@@ -408,9 +407,9 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     frame_seeds = g_scan.integers(0, 2 ** 63, n)
     static_extras = [(m.vertices, m.faces) for m in static]
     faces = ctx.body.faces
-    # The subject is the one deformable mesh (refit per frame); other people join the
-    # static meshes, which needs a new scene per frame.
-    scanner = None if others else Scanner(faces, ctx.body.num_vertices, static_extras)
+    # One scene per sequence, refit per frame: the subject and the other people deform.
+    movers = [(np.zeros((2, ctx.body.num_vertices, 3)), faces) for _ in others]
+    scanner = Scanner(faces, ctx.body.num_vertices, static_extras + movers)
 
     offsets = np.full(n, 0.0 if cfg.label_time == "start" else 0.5 * period)
     empty = np.zeros(0)
@@ -418,12 +417,11 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     block = 64
     for b0 in range(0, len(seen), block):
         verts = body.vertices(slice(2 * b0, 2 * (b0 + block)))
-        o_verts = [o.vertices(slice(b0, b0 + block)) for o in others]
+        o_verts = [o.vertices(slice(2 * b0, 2 * (b0 + block))) for o in others]
         for j, k in enumerate(seen[b0:b0 + block]):
-            if others:
-                scanner = Scanner(faces, ctx.body.num_vertices, static_extras + [(v[:, j], faces) for v in o_verts])
             scan = scanner.scan(ctx.sensor, verts[:, 2 * j:2 * j + 2].transpose(1, 0, 2), noise=ctx.noise,
-                                seed=int(frame_seeds[k]), times=windows[k], frame_index=int(k))
+                                seed=int(frame_seeds[k]), times=windows[k], frame_index=int(k),
+                                extra_vertices=[v[:, 2 * j:2 * j + 2].transpose(1, 0, 2) for v in o_verts] or None)
             on_body = scan.label == 0
             if cfg.label_time == "hit" and on_body.any():
                 offsets[k] = float(scan.time[on_body].mean())

@@ -361,7 +361,7 @@ def test_quick_config_runs(tmp_path):
 def test_other_people_occlude_and_are_cut_away(assets, tmp_path):
     # Labels at mid-sweep: a "hit" label time would move with the points the crowd hides.
     base = {"train.sequences": 2, "test.sequences": 0, "train.frames": 16, "crop": {"rule": "cluster"},
-            "label_time": "mid"}
+            "label_time": "mid", "noise": False}
     generate(_cfg(assets, **base), tmp_path / "alone", progress=False)
     crowd = _cfg(assets, **base, **{"scene.others": {"count": [4, 4], "bearing_spread_deg": 1.0,
                                                      "min_separation": 1.5}})
@@ -372,10 +372,15 @@ def test_other_people_occlude_and_are_cut_away(assets, tmp_path):
     with h5py.File(tmp_path / "crowd/lidarcap_train.hdf5") as h5:
         metas = json.loads(h5.attrs["sequences"])
     assert sum(m["others"] for m in metas) >= 4
-    # The subject's own draws do not depend on the crowd: the same labels, and others can only hide points.
+    # The subject's own draws do not depend on the crowd: the same labels, and others can only hide
+    # points. Each crowd point is one of the lone subject's, moved by well under a millimetre: the
+    # rolling-shutter time bins follow the fastest mover in the scene, which can also tip a ray
+    # grazing the silhouette onto the body, so a few points per hundred may be new.
     np.testing.assert_array_equal(a["pose"], c["pose"])
-    for pa, pc in zip(a["raw_points"], c["raw_points"]):
-        assert len(pc) <= len(pa)
+    moved = np.concatenate([np.linalg.norm(pc[:, None] - pa[None], axis=-1).min(axis=1)
+                            for pa, pc in zip(a["raw_points"], c["raw_points"]) if len(pc) and len(pa)])
+    assert np.mean(moved < 0.001) > 0.97
+    assert sum(map(len, c["raw_points"])) < sum(map(len, a["raw_points"]))
     # Clustering keeps the subject and leaves the people next to it out.
     assert all((lab == 0).all() for lab in c["raw_label"])
 
