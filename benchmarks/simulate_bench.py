@@ -12,7 +12,9 @@ Figures, all measured in this run on the same frames:
 
 Sections are functions returning dicts; the end-to-end dataset figure (placement,
 cropping, writing) is to be added next to `bench_scan`.
-The last line is `frames_per_s=<x> speedup_vs_full_frame=<y>`.
+The last line is `frames_per_s=<x> speedup_vs_full_frame=<y>`: x is the scan path
+with noise on, one process, wall clock; y its ratio to the full-frame baseline.
+On a shared machine compare cpu_frames_per_s as well.
 """
 
 from __future__ import annotations
