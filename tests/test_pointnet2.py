@@ -143,16 +143,24 @@ def test_set_abstraction_equals_plain_grouped_mlp(training):
         torch.testing.assert_close(f3, _plain_sa(sa3, c2, f2, training), atol=1e-4, rtol=1e-4)
 
 
-def test_eval_chunking_does_not_change_the_result(monkeypatch):
+def test_eval_chunking_does_not_change_the_result_or_gradients(monkeypatch):
     import train.pointnet2 as p2
     torch.manual_seed(0)
-    enc = PointNet2Encoder().eval()
+    enc = PointNet2Encoder().eval()   # eval mode: folded BatchNorm, clouds in chunks
     pts = torch.tensor(human_like_clouds(5, seed=4), dtype=torch.float32)
-    with torch.no_grad():
-        chunked = enc(pts)
-        monkeypatch.setattr(p2, "_CPU_EVAL_ROWS", 1 << 30)
-        whole = enc(pts)
+
+    def run():
+        enc.zero_grad()
+        out = enc(pts)
+        out.square().sum().backward()
+        return out.detach(), [p.grad.clone() for p in enc.parameters()]
+
+    chunked, g_chunked = run()
+    monkeypatch.setattr(p2, "_CPU_EVAL_ROWS", 1 << 30)
+    whole, g_whole = run()
     torch.testing.assert_close(chunked, whole, atol=1e-5, rtol=1e-5)
+    for a, b in zip(g_chunked, g_whole):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
 
 
 def test_paper_encoder_shapes_and_gradients():

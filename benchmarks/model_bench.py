@@ -1,0 +1,183 @@
+"""LiDARCap model components at the paper configuration: frames/s, forward and forward+backward.
+
+Batch 8 windows x T = 16 frames x 512 points (128 frames per call), person-sized
+clouds padded to 512 with the official repeat rule. Timed in one run, each row
+against the plain PointNet encoder (the baseline) measured in the same process:
+
+  pointnet     plain PointNet encoder (shared MLP + max-pool), the baseline
+  pointnet2    PointNet++ encoder alone (FPS + ball query + 3 set abstractions)
+  sampling     FPS and ball query of both levels only (no MLPs)
+  gru_only     full model, the "P++ w/o ST-GCN" variant
+  lidarcap     full model (encoder, biGRU, ST-GCN, body layer)
+
+Forward is eval mode under inference_mode; forward+backward is train mode with
+the loss (full models) or a mean-square of the features (encoders), without the
+optimiser step. Each malloc/precision variant runs in a fresh process, since the
+glibc settings MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=100000000000 (performance.md)
+only apply from process start. The goal: inference >= 50 frames/s on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+B, T, N = 8, 16, 512
+GOAL_FPS = 50.0
+TUNED_MALLOC = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "100000000000"}
+
+
+def _median_time(fn, min_time: float, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    times: list[float] = []
+    start = time.perf_counter()
+    while len(times) < 3 or time.perf_counter() - start < min_time:
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[len(times) // 2]
+
+
+def _clouds(seed: int = 0):
+    """(B, T, N, 3) crops of the free body's surface, 30-450 points each, fixed to 512."""
+    import numpy as np
+
+    from motions.body import load_body_model
+    from simulate.layout import fix_points_num
+
+    rng = np.random.default_rng(seed)
+    body = load_body_model("free")
+    pose = rng.normal(0, 0.2, (B * T, 72))
+    verts = body.forward(pose).vertices
+    frames = []
+    for v in verts:
+        front = v[v[:, 2] > np.median(v[:, 2])]   # roughly the half a sensor would see
+        keep = front[rng.choice(len(front), int(rng.integers(30, 450)), replace=False)]
+        frames.append(fix_points_num(keep - v.mean(0), rng))
+    return np.stack(frames).reshape(B, T, N, 3)
+
+
+def measure(bf16: bool, threads: int, min_time: float, rows: list[str]) -> dict:
+    import torch
+
+    from motions.body import load_body_model
+    from train.losses import LossConfig, lidarcap_loss
+    from train.model import LiDARCap, LiDARCapConfig
+    from train.pointnet2 import PointNet2Encoder, PointNetEncoder, ball_query, farthest_point_sample, gather_points
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    pts = torch.tensor(_clouds(), dtype=torch.float32)
+    flat = pts.reshape(B * T, N, 3)
+    body = load_body_model("free").torch_module()
+    amp = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if bf16 else (lambda: torch.autocast("cpu", enabled=False))
+    batch = {"points": pts, "rotmats": torch.eye(3).expand(B, T, 24, 3, 3).contiguous(),
+             "joints": torch.randn(B, T, 24, 3) * 0.3}
+
+    def sampling():
+        c1 = gather_points(flat, farthest_point_sample(flat, 256))
+        ball_query(flat, c1, 0.2, 32)
+        c2 = gather_points(c1, farthest_point_sample(c1, 128))
+        ball_query(c1, c2, 0.4, 32)
+
+    models = {
+        "pointnet": (PointNetEncoder(), True),
+        "pointnet2": (PointNet2Encoder(), True),
+        "gru_only": (LiDARCap(LiDARCapConfig(temporal="gru_only"), body), False),
+        "lidarcap": (LiDARCap(LiDARCapConfig(), body), False),
+    }
+    out: dict = {"bf16": bf16, "threads": threads}
+    for name in rows:
+        if name == "sampling":
+            with torch.inference_mode():
+                out[name] = {"fwd": B * T / _median_time(sampling, min_time)}
+            continue
+        model, is_encoder = models[name]
+        x = flat if is_encoder else pts
+
+        def forward():
+            with torch.inference_mode(), amp():
+                model(x)
+
+        def forward_backward():
+            with amp():
+                y = model(x)
+                if is_encoder:
+                    loss = y.float().square().mean()
+                else:
+                    loss = lidarcap_loss(LossConfig(), {k: v.float() for k, v in y.items()}, batch)[0]
+            model.zero_grad(set_to_none=True)
+            loss.backward()
+
+        model.eval()
+        res = {"fwd": B * T / _median_time(forward, min_time)}
+        model.train()
+        res["fwd_bwd"] = B * T / _median_time(forward_backward, min_time)
+        out[name] = res
+    return out
+
+
+def _child(args: argparse.Namespace, bf16: bool, tuned: bool) -> dict:
+    cmd = [sys.executable, __file__, "--child", str(int(bf16)), "--threads", str(args.threads),
+           "--min-time", str(args.min_time), "--rows", *args.rows]
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    for k in TUNED_MALLOC:
+        env.pop(k, None)
+    if tuned:
+        env.update(TUNED_MALLOC)
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    if res.returncode:
+        raise SystemExit(f"benchmark child failed:\n{res.stderr}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+ROWS = ("pointnet", "pointnet2", "sampling", "gru_only", "lidarcap")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
+    ap.add_argument("--min-time", type=float, default=4.0, help="seconds per measurement (default 4)")
+    ap.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="what to time")
+    ap.add_argument("--variants", nargs="+", default=["default", "malloc", "malloc+bf16"],
+                    choices=["default", "malloc", "bf16", "malloc+bf16"])
+    ap.add_argument("--child", type=int, choices=[0, 1], help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child is not None:
+        print(json.dumps(measure(bool(args.child), args.threads, args.min_time, args.rows)))
+        return
+    if "pointnet" not in args.rows:
+        args.rows = ["pointnet", *args.rows]   # the baseline of every ratio
+
+    import torch
+
+    load0 = os.getloadavg()[0]
+    print(f"LiDARCap model, {B} x {T} frames x {N} points per call, {args.threads} threads, "
+          f"torch {torch.__version__}, load average {load0:.2f} at start")
+    for variant in args.variants:
+        r = _child(args, bf16="bf16" in variant, tuned="malloc" in variant)
+        base = r["pointnet"]
+        print(f"\n[{variant}] frames/s (x the PointNet baseline of this run)")
+        print(f"  {'':10s} {'forward':>20s} {'forward+backward':>20s}")
+        for name in args.rows:
+            cells = []
+            for k in ("fwd", "fwd_bwd"):
+                v = r[name].get(k)
+                cells.append("-" if v is None else f"{v:8.1f} ({v / base[k]:5.2f}x)")
+            print(f"  {name:10s} {cells[0]:>20s} {cells[1]:>20s}")
+        if "lidarcap" in r:
+            fps = r["lidarcap"]["fwd"]
+            verdict = "meets" if fps >= GOAL_FPS else "misses"
+            print(f"  full model inference {fps:.1f} frames/s: {verdict} the {GOAL_FPS:.0f} frames/s goal")
+    print(f"\nload average {os.getloadavg()[0]:.2f} at the end (other work on the machine depresses the figures)")
+
+
+if __name__ == "__main__":
+    main()
