@@ -33,7 +33,12 @@ class FixedShapeSkinner:
         if not self.exact:
             x = np.concatenate([shaped, np.ones((len(shaped), 1))], axis=1)           # (V, 4)
             q = (d.weights[:, :, None] * x[:, None, :]).reshape(len(shaped), -1)
-            self.Q = np.concatenate([q, 1.0 - d.weights.sum(axis=1, keepdims=True)], axis=1).astype(dtype)
+            Q = np.concatenate([q, 1.0 - d.weights.sum(axis=1, keepdims=True)], axis=1).astype(dtype)
+            # Most vertices follow one or two joints: a sparse Q does a fraction of the work.
+            if np.count_nonzero(Q) < 0.25 * Q.size:
+                import scipy.sparse
+                Q = scipy.sparse.csr_matrix(Q)
+            self.Q = Q
 
     def transforms(self, pose: np.ndarray) -> np.ndarray:
         """Skinning transforms A (T, J, 3, 4) = G_j · [I | −J_j]."""

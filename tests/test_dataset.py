@@ -398,3 +398,30 @@ def test_close_subjects_are_sampled_down_to_512(assets, tmp_path):
     for i in real:   # drawn with replacement from the frame's own points
         raw = {tuple(p) for p in d["raw_points"][i]}
         assert all(tuple(p) in raw for p in d["point_clouds"][i])
+
+
+def test_scanned_mesh_is_the_labelled_smpl(assets):
+    """The vertices handed to the scanner are body.forward(pose_lidar, β, trans_lidar) of the labels."""
+    from motions.clips import load_clip
+    from simulate.frames import sample_clip, transform_smpl
+    from simulate.scene import Mount, PlacementConfig, place_subject
+
+    cfg = _cfg(assets, **{"scene.mount": {"heights": [5.7], "tilt_deg": [7.0, 7.0]}})
+    ctx = dataset.Context(cfg)
+    body = ctx.body
+    clip = load_clip(assets["clip"], body=body)
+    betas = ctx.subject_betas[1]
+    j0 = body.rest_joints(betas)[0]
+    times = np.array([0.30, 0.3021, 1.70, 1.7033])
+    pose, trans = sample_clip(clip.pose, clip.trans, clip.fps, times)
+    mount = Mount(5.7, 7.0)
+    pl = place_subject(PlacementConfig(), trans + j0, 0.0, pose[0, :3], mount, np.random.default_rng(0))
+    posed = dataset._Posed(ctx, 1, clip, 0.0, pl, times)
+    verts = posed.vertices(slice(None)).transpose(1, 0, 2)
+    R, t = posed.placement.clip_to_sensor()
+    pose_l, trans_l = transform_smpl(pose, trans, j0, R, t)
+    np.testing.assert_allclose(verts, body.forward(pose_l, betas, trans_l).vertices, atol=2e-5)   # float32
+    # Grounded: the lowest vertex over these times lies on the ground plane, 5.7 m below the sensor.
+    Rs, ts = mount.site_to_sensor()
+    site_z = (verts - ts) @ Rs[:, 2]
+    assert abs(site_z.min()) < 2e-5
