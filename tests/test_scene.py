@@ -5,7 +5,6 @@ import pytest
 
 from lidarcap.config import ConfigError, from_dict
 from lidarcap.errors import InputError
-from simulate.frames import YUP_TO_ZUP, facing_yaw
 from simulate.scene import (DISTANCE_TABLE_EDGES, DISTANCE_TABLE_SHARES, GroundConfig, Mount, MountConfig,
                             OthersConfig, PlacementConfig, SceneConfig, draw_distance, draw_mount,
                             ground_mesh, load_occluders, place_other, place_subject, to_sensor)
