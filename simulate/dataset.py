@@ -542,6 +542,8 @@ def _read_json(path: Path) -> dict:
 
 
 def _check_out(out: Path, digest: str, shard: tuple[int, int], resume: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: --out must be a directory, not a file")
     run = out / "run.json"
     if run.is_file():
         if not resume:
@@ -627,7 +629,7 @@ def merge(shard_dirs: list[str | Path], out: str | Path) -> dict:
                          f"{sorted(tuple(m['shard']) for m in manifests)}")
     cfg = load_simulate_config(dirs[0] / CONFIG_NAME)
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out}: exists and is not empty; choose an empty or new --out")
     owner = {i: d for d, m in zip(dirs, manifests) for i in m["sequences"]}
     chunks = {}
