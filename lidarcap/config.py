@@ -78,14 +78,15 @@ def _convert(tp: Any, value: Any, source: str | None, key: str, meta: dict[str, 
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:
+            # Optional[X]: X's own message names the inner key that is wrong.
+            return _convert(options[0], value, source, key, meta)
+        for arg in options:
             try:
                 return _convert(arg, value, source, key, meta)
-            except ConfigError as exc:
-                errors.append(str(exc))
+            except ConfigError:
+                continue
         raise ConfigError(f"{_where(source, key)}: {value!r} does not match {_type_name(tp)}")
     if origin is Literal:
         if value not in get_args(tp):
