@@ -141,6 +141,9 @@ def test_evaluate_poses_follows_the_official_protocol(stick):
     skel_p = root_align(body.forward(pred.astype(np.float32)).joints)
     skel_g = root_align(body.forward(gt.astype(np.float32)).joints)
     assert abs(mpjpe(skel_p, skel_g) - res["mpjpe"]) > 1e-3
+    skel = evaluate_poses(pred, gt, body, joints="skeleton")
+    assert skel["mpjpe"] == pytest.approx(mpjpe(skel_p, skel_g), rel=1e-9)
+    assert skel["pve"] == res["pve"]
     assert "bins" not in res
 
 

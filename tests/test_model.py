@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 from lidarcap.config import ConfigError, from_dict, to_dict
 from lidarcap.errors import InputError
 from tests.model_fixtures import human_like_clouds, one_torch_thread  # noqa: F401
-from tests.train_fixtures import stick_body
+from motions.body import load_body_model
+from tests.smpl_fixtures import stick_model
 from train.losses import LossConfig, lidarcap_loss
 from train.model import LiDARCap, LiDARCapConfig
 from train.rotations import rotmats_to_pose
@@ -25,7 +26,11 @@ TINY = {
 
 @pytest.fixture(scope="module")
 def body(tmp_path_factory):
-    return stick_body(tmp_path_factory.mktemp("body"))[0]
+    # Pose correctives move the posed vertices off the skeleton, so the "regressed"
+    # joints differ from the skeleton joints.
+    path = tmp_path_factory.mktemp("body") / "stick.npz"
+    np.savez(path, **stick_model(seed=0, per_bone=4, pose_correctives=True))
+    return load_body_model(path)
 
 
 def _tiny(body, **over):
@@ -83,16 +88,24 @@ def test_gradients_reach_every_parameter(body, variant):
 def test_rotmats_orthonormal_and_body_joints_match_numpy_body(body):
     torch.manual_seed(0)
     model = _tiny(body).eval()
+    pts = _batch(body)["points"]
     with torch.no_grad():
-        out = model(_batch(body)["points"])
+        out = model(pts)
     r = out["rotmats"].double()
     eye = torch.eye(3, dtype=torch.float64).expand_as(r)
     torch.testing.assert_close(r.transpose(-1, -2) @ r, eye, atol=1e-5, rtol=0)
     torch.testing.assert_close(torch.linalg.det(r), torch.ones(r.shape[:-2], dtype=torch.float64), atol=1e-5, rtol=0)
     # The body layer at beta = 0 is the numpy body posed with the same rotations.
     pose = rotmats_to_pose(r).reshape(-1, 72).numpy()
-    ref = body.forward(pose).joints.reshape(out["joints"].shape)
-    np.testing.assert_allclose(out["joints"].numpy(), ref, atol=2e-5)
+    posed = body.forward(pose)
+    np.testing.assert_allclose(out["joints"].numpy(), posed.joints.reshape(out["joints"].shape), atol=2e-5)
+    # "regressed": the official get_full_joints, J_regressor applied to the posed vertices.
+    model.cfg.body_joints = "regressed"
+    with torch.no_grad():
+        regressed = model(pts)["joints"]
+    ref = np.einsum("jv,fvc->fjc", body.data.J_regressor, posed.vertices).reshape(regressed.shape)
+    np.testing.assert_allclose(regressed.numpy(), ref, atol=2e-5)
+    assert np.abs(ref - posed.joints.reshape(ref.shape)).max() > 1e-3
 
 
 def test_adam_on_a_fixed_batch_reduces_the_loss(body):

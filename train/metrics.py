@@ -145,14 +145,16 @@ def _bin_label(lo: float, hi: float) -> str:
 
 
 def evaluate_poses(pred_pose, gt_pose, body, distances=None,
-                   bins: Sequence[float] = DISTANCE_EDGES, chunk: int = 1024) -> dict:
+                   bins: Sequence[float] = DISTANCE_EDGES, joints: str = "regressed",
+                   chunk: int = 1024) -> dict:
     """The official LiDARCap evaluation of axis-angle poses (F, 72) in frame order.
 
     `body` is a numpy body (`motions.body.load_body_model(...)`). With `distances`
     (F,) in metres, the result also has ``bins``: one summary per half-open interval
     [edge_i, edge_i+1) (the acceleration of frame t, from frames t-1..t+1, counts in
     the bin of t). Returns mm (PCK as a share): mpjpe, pa_mpjpe, pve, pck_0.3,
-    pck_0.5, accel, n_frames.
+    pck_0.5, accel, n_frames. `joints="skeleton"` uses the body's posed skeleton joints
+    instead of the official J_regressor @ vertices (for data whose labels are those).
     """
     pred = np.asarray(pred_pose)
     gt = np.asarray(gt_pose)
@@ -168,6 +170,8 @@ def evaluate_poses(pred_pose, gt_pose, body, distances=None,
     for name, arr in (("pred pose", pred), ("gt pose", gt)):
         if not np.all(np.isfinite(arr)):
             raise InputError(f"evaluate_poses: {name} contains NaN or inf")
+    if joints not in ("regressed", "skeleton"):
+        raise InputError(f"evaluate_poses: joints must be 'regressed' or 'skeleton', got {joints!r}")
     regressor = np.asarray(body.data.J_regressor, dtype=np.float64)
     n = len(pred)
     pj = np.empty((n, regressor.shape[0], 3))
@@ -175,11 +179,13 @@ def evaluate_poses(pred_pose, gt_pose, body, distances=None,
     vert_err = np.empty(n)
     # In chunks: a whole test set of vertices would not fit in memory.
     for s in range(0, n, chunk):
-        pv = body.forward(pred[s:s + chunk]).vertices
-        gv = body.forward(gt[s:s + chunk]).vertices
-        vert_err[s:s + chunk] = np.linalg.norm(pv - gv, axis=-1).mean(-1)
-        pj[s:s + chunk] = np.einsum("jv,fvc->fjc", regressor, pv)
-        gj[s:s + chunk] = np.einsum("jv,fvc->fjc", regressor, gv)
+        po, go = body.forward(pred[s:s + chunk]), body.forward(gt[s:s + chunk])
+        vert_err[s:s + chunk] = np.linalg.norm(po.vertices - go.vertices, axis=-1).mean(-1)
+        if joints == "regressed":
+            pj[s:s + chunk] = np.einsum("jv,fvc->fjc", regressor, po.vertices)
+            gj[s:s + chunk] = np.einsum("jv,fvc->fjc", regressor, go.vertices)
+        else:
+            pj[s:s + chunk], gj[s:s + chunk] = po.joints, go.joints
     pj, gj = root_align(pj), root_align(gj)
     accel = np.full(n, np.nan)
     accel[1:-1] = per_frame_accel_error(pj, gj)

@@ -65,6 +65,11 @@ class LiDARCapConfig:
     stgcn_temporal_kernel: int = field(default=5, metadata=rng(1, 63))
     # Dropout of every ST-GCN block but the first.
     stgcn_dropout: float = field(default=0.5, metadata=rng(0.0, 1.0, hi_open=True))
+    # Which body-layer joints the output `joints` are: "skeleton" = the body module's
+    # posed skeleton joints (how this project's datasets compute `full_joints`), or
+    # "regressed" = J_regressor @ posed vertices, the official `get_full_joints` (and
+    # how the official dump computes `full_joints`). Must match the training data.
+    body_joints: str = field(default="skeleton", metadata=choice("skeleton", "regressed"))
 
     def validate(self) -> None:
         for key in ("global_mlp", "pointnet_mlp", "stgcn_channels", "sa1.mlp", "sa2.mlp"):
@@ -100,7 +105,9 @@ class JointRegressor(nn.Module):
 class LiDARCap(nn.Module):
     """`model(points (B, T, N, 3))` -> dict of
     ``joints_stage1`` (B, T, 24, 3), ``rotmats`` (B, T, 24, 3, 3) and, when a body is
-    set, ``joints`` (B, T, 24, 3): the body layer's joints for the rotations at beta = 0.
+    set, ``joints`` (B, T, 24, 3): the body layer's joints for the rotations at beta = 0
+    (see `LiDARCapConfig.body_joints`). The body must accept (B, 24, 3, 3) rotations and
+    return (vertices, joints), and have a `J_regressor` (24, V) buffer for "regressed".
     """
 
     def __init__(self, cfg: LiDARCapConfig | None = None, body: nn.Module | None = None) -> None:
@@ -141,7 +148,9 @@ class LiDARCap(nn.Module):
             rotmats = rot6d_to_matrix(rot6d.float())
             out = {"joints_stage1": joints1, "rotmats": rotmats}
             if run_body and self.body is not None:
-                _, joints = self.body(rotmats.reshape(b * t, NUM_JOINTS, 3, 3))
+                verts, joints = self.body(rotmats.reshape(b * t, NUM_JOINTS, 3, 3))
+                if self.cfg.body_joints == "regressed":
+                    joints = torch.einsum("jv,bvc->bjc", self.body.J_regressor, verts)
                 out["joints"] = joints.reshape(b, t, NUM_JOINTS, 3)
         return out
 
