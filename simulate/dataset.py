@@ -32,7 +32,7 @@ from lidarcap.atomic import atomic_path, write_text
 from lidarcap.config import ConfigError, choice, from_dict, load_config, rng, to_dict
 from lidarcap.errors import InputError
 from simulate import layout
-from simulate.frames import official_full_joints, sample_clip, transform_smpl
+from simulate.frames import full_joints, sample_clip, transform_smpl
 from simulate.scene import (SceneConfig, StaticMesh, draw_mount, ground_mesh, load_occluders, place_other,
                             place_subject, to_sensor)
 from simulate.segment import SegmentConfig, crop_person
@@ -128,6 +128,9 @@ class SimulateConfig:
     crop: SegmentConfig = field(default_factory=SegmentConfig)
     # When a frame's label pose is taken: when the sweep passed the subject, or at sweep start / middle.
     label_time: str = field(default="hit", metadata=choice("hit", "start", "mid"))
+    # full_joints: the posed skeleton (this project's convention) or J_regressor @ posed
+    # vertices (the official dump's get_full_joints); see simulate.frames.full_joints.
+    full_joints: str = field(default="skeleton", metadata=choice("skeleton", "regressed"))
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def validate(self) -> None:
@@ -444,7 +447,7 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     frames = {
         "pose": pose[keep], "shape": np.tile(betas, (len(keep), 1)), "trans": trans[keep],
         "point_clouds": clouds, "points_num": np.minimum(counts[keep], layout.NUM_POINTS).astype(np.float64),
-        "full_joints": official_full_joints(ctx.body, pose[keep]) if len(keep) else np.zeros((0, 24, 3)),
+        "full_joints": full_joints(ctx.body, pose[keep], cfg.full_joints) if len(keep) else np.zeros((0, 24, 3)),
         "seq_id": np.full(len(keep), int(plan.name)), "frame_id": keep.astype(np.int64),
         "distance": distance[keep], "sensor_height": np.full(len(keep), mount.height),
     }
@@ -687,6 +690,7 @@ def assemble(cfg: SimulateConfig, chunks: dict[int, Path], out: Path) -> dict:
             if cfg.output.raw:
                 ragged = {k: [row for _, rg in padded for row in rg[k]] for k in padded[0][1]}
             attrs = {"generator": "lidarcap-synth simulate", "config": config_text(cfg), "sensor": cfg.sensor,
+                     "full_joints": cfg.full_joints,
                      "sequences": json.dumps(metas, sort_keys=True)}
             layout.write_split(out / f"lidarcap_{split}.hdf5", frames, ragged, attrs)
         if cfg.output.release:

@@ -68,12 +68,21 @@ def transform_smpl(pose: np.ndarray, trans: np.ndarray, root_joint: np.ndarray,
     return pose2, new_trans
 
 
-def official_full_joints(body, pose: np.ndarray) -> np.ndarray:
-    """`full_joints` as the official dump writes them: SMPL(pose, β = 0) joints, no trans.
+def full_joints(body, pose: np.ndarray, kind: str = "skeleton") -> np.ndarray:
+    """`full_joints` (T, 24, 3): SMPL(pose, β = 0) joints without trans, as the official dump.
 
-    The posed skeleton (body.forward(pose).joints), computed without skinning any vertex.
+    'skeleton': the posed skeleton, body.forward(pose).joints, as this project's datasets
+    and models use by default; 'regressed': J_regressor @ posed vertices, the official
+    `get_full_joints` (train.model's body_joints must match).
     """
-    rot = lbs.pose_to_rotmats(np.asarray(pose, dtype=np.float64).reshape(-1, 72))
+    pose = np.asarray(pose, dtype=np.float64).reshape(-1, 72)
+    if kind == "regressed":
+        from simulate.skinning import FixedShapeSkinner
+        verts = FixedShapeSkinner(body, dtype=np.float64).vertices(pose, np.zeros((len(pose), 3)))
+        return np.einsum("jv,vtc->tjc", body.data.J_regressor, verts)
+    if kind != "skeleton":
+        raise InputError(f"full_joints: expected 'skeleton' or 'regressed', got {kind!r}")
+    rot = lbs.pose_to_rotmats(pose)
     rest = np.broadcast_to(body.rest_joints(), rot.shape[:2] + (3,))
     return lbs.chain_transforms(rot, np.ascontiguousarray(rest), body.parents)[..., :3, 3].copy()
 

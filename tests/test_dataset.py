@@ -425,3 +425,14 @@ def test_scanned_mesh_is_the_labelled_smpl(assets):
     Rs, ts = mount.site_to_sensor()
     site_z = (verts - ts) @ Rs[:, 2]
     assert abs(site_z.min()) < 2e-5
+
+
+def test_regressed_full_joints_option(assets, tmp_path):
+    cfg = _cfg(assets, full_joints="regressed", **{"train.sequences": 1, "test.sequences": 0, "train.frames": 6})
+    generate(cfg, tmp_path / "reg", progress=False)
+    d = read_split(tmp_path / "reg/lidarcap_train.hdf5", ["pose", "full_joints"])
+    with h5py.File(tmp_path / "reg/lidarcap_train.hdf5") as h5:
+        assert h5.attrs["full_joints"] == "regressed"
+    for i in (0, 5):
+        verts, _ = reference_lbs(assets["arrays"], d["pose"][i], np.zeros(10))
+        np.testing.assert_allclose(d["full_joints"][i], assets["arrays"]["J_regressor"] @ verts, atol=1e-6)

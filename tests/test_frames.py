@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from lidarcap.errors import InputError
 from motions.body import load_body_model
-from simulate.frames import YUP_TO_ZUP, facing_yaw, official_full_joints, sample_clip, transform_smpl
+from simulate.frames import YUP_TO_ZUP, facing_yaw, full_joints, sample_clip, transform_smpl
 from tests.smpl_fixtures import reference_lbs, stick_model, write_official_pkl
 
 
@@ -55,10 +55,15 @@ def test_full_joints_are_beta_zero_smpl_joints_without_translation(stick):
     body, arrays = stick
     gen = np.random.default_rng(3)
     pose = gen.normal(0, 0.4, (2, 72))
-    joints = official_full_joints(body, pose)
+    skeleton = full_joints(body, pose)
+    regressed = full_joints(body, pose, "regressed")
     for k in range(2):
-        _, ref = reference_lbs(arrays, pose[k], np.zeros(10))
-        np.testing.assert_allclose(joints[k], ref, atol=1e-6)
+        verts, ref = reference_lbs(arrays, pose[k], np.zeros(10))
+        np.testing.assert_allclose(skeleton[k], ref, atol=1e-6)
+        # The official get_full_joints: the regressor applied to the posed (β = 0) mesh.
+        np.testing.assert_allclose(regressed[k], arrays["J_regressor"] @ verts, atol=1e-6)
+    with pytest.raises(InputError, match="full_joints"):
+        full_joints(body, pose, "both")
 
 
 def test_sample_clip_interpolates_rotation_angle_and_translation():
