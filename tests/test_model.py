@@ -195,3 +195,19 @@ def test_loss_terms_by_hand_and_weights():
     np.testing.assert_allclose(float(total3), rot + j1, rtol=1e-5)
     with pytest.raises(InputError, match="joints"):
         lidarcap_loss(LossConfig(), no_smpl, batch)
+
+
+def test_bf16_autocast_keeps_rotations_and_body_in_float32(body):
+    torch.manual_seed(0)
+    model = _tiny(body).eval()
+    pts = _batch(body)["points"]
+    with torch.no_grad():
+        ref = model(pts)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = model(pts)
+    assert out["rotmats"].dtype == torch.float32 and out["joints"].dtype == torch.float32
+    r = out["rotmats"].double()
+    torch.testing.assert_close(r.transpose(-1, -2) @ r, torch.eye(3, dtype=torch.float64).expand_as(r),
+                               atol=1e-5, rtol=0)
+    # bf16 features move the prediction a little, not wholesale.
+    assert (out["joints"] - ref["joints"]).abs().max() < 0.05
