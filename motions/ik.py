@@ -29,11 +29,13 @@ def frame_from(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def hinge_angle(u: np.ndarray, v: np.ndarray, hinge: np.ndarray, dist: np.ndarray,
-                max_bend: float = np.radians(160.0)) -> np.ndarray:
-    """Bend θ ≥ 0 about `hinge` at the middle joint so that |u + Rot(hinge, θ)·v| = dist.
+                max_bend: float = np.radians(160.0), soft: float | None = 0.985) -> np.ndarray:
+    """Bend θ in [0, max_bend] about `hinge` at the middle joint so that |u + Rot(hinge, θ)·v| = dist.
 
-    |u + Rv|² = |u|² + |v|² + 2(u·v∥ + cos θ·u·v⊥ + sin θ·u·(h×v⊥)) is solved in closed
-    form; targets out of reach give the straightest (or most bent) solution.
+    |u + Rv|² = |u|² + |v|² + 2(u·v∥ + cos θ·u·v⊥ + sin θ·u·(h×v⊥)) = c + 2ρ·cos(θ − φ) is
+    solved in closed form. Targets beyond the longest reachable length (at θ = φ, or at
+    θ = 0 if the rest chain is bent backwards) give the straightest solution; with `soft`
+    the approach to it is eased (`soft_reach`) so the joint does not snap straight.
     """
     h = hinge / np.linalg.norm(hinge)
     v_par = (v @ h) * h
@@ -42,9 +44,16 @@ def hinge_angle(u: np.ndarray, v: np.ndarray, hinge: np.ndarray, dist: np.ndarra
     b = float(u @ np.cross(h, v_perp))
     c = float(u @ u + v @ v + 2 * u @ v_par)
     rho, phi = np.hypot(a, b), np.arctan2(b, a)
-    m = np.clip((np.asarray(dist) ** 2 - c) / (2 * rho), -1.0, 1.0)
+    longest = np.sqrt(c + 2 * rho * np.cos(np.clip(phi, 0.0, max_bend) - phi))
+    dist = np.asarray(dist, float)
+    dist = soft_reach(dist, longest, soft) if soft is not None else np.minimum(dist, longest)
+    m = np.clip((dist ** 2 - c) / (2 * rho), -1.0, 1.0)
     # Length decreases as the bend grows past φ: θ = φ + arccos(m) is the flexing branch.
-    return np.clip(phi + np.arccos(m), 0.0, max_bend)
+    theta = np.maximum(phi + np.arccos(m), 0.0)
+    # Targets too close for the bend limit: ease into it instead of stopping dead (C1).
+    ease = np.radians(15.0)
+    top = max_bend - ease
+    return np.where(theta > top, top + ease * np.tanh((theta - top) / ease), theta)
 
 
 def soft_reach(dist: np.ndarray, reach: float, start: float = 0.985) -> np.ndarray:
@@ -72,11 +81,8 @@ def two_bone_ik(parent_rot: np.ndarray, root_pos: np.ndarray, u: np.ndarray, v: 
     Returns (root local (T, 3, 3), middle local (T, 3, 3)).
     """
     u, v, hinge = (np.asarray(x, float) for x in (u, v, hinge))
-    reach = np.linalg.norm(u) + np.linalg.norm(v)
     to_target = target - root_pos
-    dist = np.linalg.norm(to_target, axis=-1)
-    dist = soft_reach(dist, reach, soft) if soft is not None else np.minimum(dist, reach)
-    theta = hinge_angle(u, v, hinge, dist, max_bend)
+    theta = hinge_angle(u, v, hinge, np.linalg.norm(to_target, axis=-1), max_bend, soft)
     mid = axis_rotation(hinge, theta)
     w = u + mid @ v                                  # root→end in the root's rest frame (T, 3)
     bend_dir = np.cross(w, hinge / np.linalg.norm(hinge))  # where the middle joint sits, off w

@@ -229,7 +229,11 @@ def gait(ctx: Ctx, name: str) -> MotionClip:
     freq = g.freq * ctx.speed ** g.freq_exp * ctx.u(0.95, 1.05)
     stride = ctx.speed ** (1 - g.freq_exp)  # speed = cadence × stride length
     phase0 = ctx.u(0, 1)
-    t = ctx.t
+    # The root path is solved over half a second more on either side, so the clip's ends
+    # are as well supported by the feet as its middle.
+    pad = int(np.ceil(0.5 * ctx.fps))
+    t = np.arange(-pad, ctx.T + pad) / ctx.fps
+    ctx = dataclasses.replace(ctx, t=t)
     R = identity(ctx.T)
     s = {"left": np.mod(freq * t + phase0, 1.0), "right": np.mod(freq * t + phase0 + 0.5, 1.0)}
     # A foot may carry the body around its stance phase; Rig.place_gait picks the lower one.
@@ -261,7 +265,8 @@ def gait(ctx: Ctx, name: str) -> MotionClip:
         R[:, j["elbow"]] = elbow_rotation(side, D(g.elbow) + 0.5 * np.maximum(fwd, 0))
     bend_spine(R, D(g.lean * 0.6) + n[:, 1], -0.6 * p_roll, -0.9 * p_yaw + n[:, 2])
     turn_head(R, -0.3 * p_yaw, -D(g.lean * 0.8) + n[:, 3])
-    return ctx.rig.place_gait(R, support, ctx.fps, name)
+    clip = ctx.rig.place_gait(R, support, ctx.fps, name)
+    return clip.segment(pad, len(t) - pad)
 
 
 # -- stance motions -------------------------------------------------------------------
@@ -325,43 +330,43 @@ def waving(ctx: Ctx) -> MotionClip:
 def jumping(ctx: Ctx) -> MotionClip:
     """Counter-movement jumps in place: crouch, push, ballistic flight, land, recover."""
     t = ctx.t
-    rig = ctx.rig
-    H = rig.standing_height - 0.012
-    keys_y, keys_pitch, keys_arm = [(-1.0, 0, 0)], [(-1.0, 0, 0)], [(-1.0, 0, 0)]
+    lift = 0.015  # pelvis rise over standing at take-off (on the toes, knees not locked)
+    land = 0.05   # lower at touch-down than at take-off: landing on bent knees
+    keys = {k: [(-1.0, 0.0)] for k in ("pitch", "swing", "raise", "lean")}
+    keys_y = [(-1.0, 0.0, 0.0)]
     flights = []
     t0 = ctx.u(0.3, 0.7) / ctx.speed
     amp = np.clip(ctx.amplitude, 0.3, 1.6)
     while t0 < ctx.seconds:
         crouch = (0.20 + 0.04 * ctx.rng.standard_normal()) * amp
-        tf = float(np.clip(0.38 * np.sqrt(amp) * ctx.u(0.9, 1.1), 0.15, 0.6))
-        v0 = GRAVITY * tf / 2
-        lift = 0.045  # on the toes at take-off
+        v0 = GRAVITY * float(np.clip(0.38 * np.sqrt(amp) * ctx.u(0.9, 1.1), 0.15, 0.6)) / 2
+        v1 = np.sqrt(v0 ** 2 + 2 * GRAVITY * land)       # touching down with the knees unlocked
         a = t0 + 0.45 / ctx.speed      # bottom of the crouch
-        b = a + 0.24                   # take-off (physics sets the push)
-        c = b + tf                     # landing
+        b = a + 0.24                   # take-off
+        c = b + (v0 + v1) / GRAVITY    # landing
         d = c + 0.28                   # bottom of the landing
         e = d + 0.45 / ctx.speed       # standing again
-        keys_y += [(t0, 0, 0), (a, -crouch, 0), (b, lift, v0), (b + tf / 2, lift + GRAVITY * tf ** 2 / 8, 0),
-                   (c, lift, -v0), (d, -0.6 * crouch, 0), (e, 0, 0)]
-        keys_pitch += [(t0, 0, 0), (b - 0.1, D(8), 0), (b, D(38), 0), (b + tf / 2, D(25), 0), (c, D(28), 0),
-                       (c + 0.12, 0, 0)]
-        keys_arm += [(t0, 0, 0), (a, -1.0, 0), (b, 1.0, 0), (c, 0.6, 0), (e, 0, 0)]
+        # Pelvis height: through the flight the Hermite keys reproduce the ballistic parabola.
+        keys_y += [(t0, 0, 0), (a, -crouch, 0), (b, lift, v0), (b + v0 / GRAVITY, lift + v0 ** 2 / (2 * GRAVITY), 0),
+                   (c, lift - land, -v1), (d, -0.6 * crouch, 0), (e, 0, 0)]
+        keys["pitch"] += [(t0, 0), (b - 0.1, D(8)), (b, D(38)), (b + v0 / GRAVITY, D(25)), (c, D(28)), (c + 0.15, 0)]
+        keys["swing"] += [(t0, 0), (a, -1.0), (b + 0.1, 1.0), (c, 0.6), (e, 0)]   # arms back, then forward-up
+        keys["raise"] += [(a, 0), (b + 0.1, 1.0), (c, 0.6), (e, 0)]
+        keys["lean"] += [(t0, 0), (a, D(28) * amp), (b, D(5)), (c, D(5)), (d, D(18) * amp), (e, 0)]
         flights.append((b, c))
         t0 = e + ctx.u(0.3, 0.9) / ctx.speed
     end = max(ctx.seconds, t0) + 1.0
-    for keys in (keys_y, keys_pitch, keys_arm):
-        keys.append((end, 0, 0))
+    keys_y.append((end, 0, 0))
     y = hermite(t, keys_y)
-    pitch = np.clip(keyframes(t, [k[0] for k in keys_pitch], [k[1] for k in keys_pitch]), 0, None)
-    arm = keyframes(t, [k[0] for k in keys_arm], [k[1] for k in keys_arm])
-    # Feet leave the floor at take-off and meet it at landing, with C1 hand-overs.
+    curve = {k: keyframes(t, [x[0] for x in v] + [end], [x[1] for x in v] + [0.0]) for k, v in keys.items()}
+    # Feet leave the floor at take-off and meet it at landing (zero height and rate at both).
     feet_up = np.zeros(ctx.T)
     for b, c in flights:
-        inside = (t > b) & (t < c)
-        air = y - 0.045 - 0.06 * bump((t - b) / (c - b), 0.5, 0.5)  # knees tuck a little
-        blend = ramp(t, b, b + 0.08) * (1 - ramp(t, c - 0.08, c))
-        feet_up = np.where(inside, np.maximum(air, 0.0) * blend, feet_up)
-    lean = D(28) * np.clip(-y / 0.25, 0, 1) * amp
+        s_air = np.clip((t - b) / (c - b), 0, 1)
+        air = (y - lift + land * s_air - 0.06 * np.sin(np.pi * s_air) ** 2) * ramp(t, b, b + 0.08) \
+            * (1 - ramp(t, c - 0.08, c))
+        feet_up = np.where((t > b) & (t < c), air, feet_up)
+    lean = curve["lean"]
     R = identity(ctx.T)
     R[:, 0] = rx(lean)
     bend_spine(R, 0.4 * lean)
@@ -369,12 +374,11 @@ def jumping(ctx: Ctx) -> MotionClip:
     root = pelvis_at(ctx, y=y, z=-0.25 * np.sin(lean))
     relax_arms(R, ctx, noise=D(2))
     for side, j in (("left", L), ("right", R_)):
-        R[:, j["shoulder"]] = arm_rotation(side, const(ctx, D(72)) - D(40) * np.maximum(arm, 0), D(70) * arm)
-    heel = pitch * (y > -0.01)
+        R[:, j["shoulder"]] = arm_rotation(side, D(72) - D(40) * curve["raise"], D(70) * curve["swing"])
     feet = standing_feet(ctx)
     for foot in feet.values():
         foot.anchor[:, 1] += feet_up
-        foot.pitch = heel + 0 * t
+        foot.pitch = curve["pitch"].copy()
     return stand(ctx, R, root, "jumping", feet)
 
 
@@ -455,7 +459,7 @@ def kicking(ctx: Ctx) -> MotionClip:
         shift += window(t, t0 + 0.05, c + 0.05, 0.3)
         lift += window(t, a, b, a - t0, c - b)
         mid = 0.5 * (a + b)
-        snap += window(t, mid - 0.04, mid + 0.04, 0.12)
+        snap += window(t, mid - 0.05, mid + 0.05, 0.16)
     base_r = rig.foot_anchor_at_rest("right")
     base_l = rig.foot_anchor_at_rest("left")
     R = identity(ctx.T)
@@ -469,7 +473,8 @@ def kicking(ctx: Ctx) -> MotionClip:
     offs = np.stack([0.03 * lift, height, reach_fwd], 1)
     feet = standing_feet(ctx, offsets={"right": offs})
     feet["right"].pitch = D(45) * lift * (0.4 + 0.6 * snap)
-    feet["left"].pitch = 0 * t
+    # A raised knee points up-forward: the foot's forward would be parallel to the kick.
+    feet["right"].knee = np.stack([const(ctx, 0.0), 0.2 + 1.2 * lift, const(ctx, 1.0)], 1)
     relax_arms(R, ctx)
     for side, j in (("left", L), ("right", R_)):
         R[:, j["shoulder"]] = arm_rotation(side, const(ctx, D(70)) - D(15) * shift, D(35) * shift)
@@ -494,14 +499,15 @@ def boxing(ctx: Ctx) -> MotionClip:
     while t0 < ctx.seconds:
         punches.append((t0, ctx.rng.choice(["jab", "cross", "hook", "jab"])))
         t0 += ctx.u(0.45, 1.1) / ctx.speed
-    ext = {"left": np.zeros(ctx.T), "right": np.zeros(ctx.T)}
-    hook = {"left": np.zeros(ctx.T), "right": np.zeros(ctx.T)}
-    twist = np.zeros(ctx.T)
+    # Each channel is the union 1 − Π(1 − w) of its punches: overlaps stay below 1, smoothly.
+    free = {(s, k): np.ones(ctx.T) for s in ("left", "right") for k in ("ext", "hook")}
     for t0, kind in punches:
-        w = window(t, t0 + 0.12, t0 + 0.16, 0.12, 0.2) * ctx.amplitude
+        w = window(t, t0 + 0.12, t0 + 0.16, 0.12, 0.2) * min(ctx.amplitude, 1.0)
         side = "left" if kind in ("jab", "hook") else "right"
-        (hook if kind == "hook" else ext)[side] += w
-        twist += w * (D(25) if side == "right" else -D(12))
+        free[side, "hook" if kind == "hook" else "ext"] *= 1.0 - w
+    ext = {s: 1.0 - free[s, "ext"] for s in ("left", "right")}
+    hook = {s: (1.0 - free[s, "hook"]) * free[s, "ext"] for s in ("left", "right")}
+    twist = D(25) * ext["right"] - D(12) * (ext["left"] + hook["left"])
     R = identity(ctx.T)
     R[:, 0] = ry(-D(25) + 0.4 * twist)
     bend_spine(R, D(10), 0.0, 0.6 * twist)
@@ -511,10 +517,11 @@ def boxing(ctx: Ctx) -> MotionClip:
     G, P = rig.fk(R, root)
     for side, sgn in (("left", 1.0), ("right", -1.0)):
         guard = point(G, P, 15, [sgn * 0.10, -0.14, 0.22])
-        punch = point(G, P, 9, [sgn * 0.05, 0.25, 0.38 + rig.arm_length])
+        aim = np.array([-sgn * 0.15, 0.1, 1.0]) / np.linalg.norm([-sgn * 0.15, 0.1, 1.0])
+        punch = P[:, JOINTS[side]["shoulder"]] + np.einsum("tab,b->ta", G[:, 9], 0.97 * rig.arm_length * aim)
         swing = point(G, P, 9, [-sgn * 0.05, 0.28, 0.38])
-        e = np.clip(ext[side], 0, 1)[:, None]
-        hk = np.clip(hook[side], 0, 1)[:, None]
+        e = ext[side][:, None]
+        hk = hook[side][:, None]
         target = guard * (1 - e - hk) + punch * e + swing * hk
         pole = np.array([sgn * 0.6, -1.0, -0.3]) + hk * np.array([sgn * 0.5, 1.2, 0.0])
         reach(R, ctx, root, side, target, pole, np.ones(ctx.T))

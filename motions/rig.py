@@ -20,10 +20,11 @@ import dataclasses
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.ndimage import gaussian_filter1d
 
 from motions import lbs
 from motions.clips import MotionClip
-from motions.curves import smoothstep, window
+from motions.curves import smoothstep
 from motions.ik import axis_rotation, two_bone_ik
 from motions.rotations import matrix_to_axis_angle
 
@@ -37,10 +38,12 @@ KNEE_HINGE = np.array([1.0, 0.0, 0.0])
 GRAVITY = 9.81
 _SOFT_CONTACT_M = 0.001   # height band of the vertices that count as touching
 _SMOOTH_H = 2e-4          # s², horizontal root smoothness against planted-foot drift
-_SMOOTH_V = 1e-6          # s⁴, vertical root smoothness against contact height
-_LOWER_FOOT_M = 0.006     # height difference over which the carrying foot hands over
-_CONTACT_M = 0.015        # a foot this close to the ground is down (footskate cleanup)
-_LOCK_EASE_S = 0.1        # seconds over which a locked foot eases in and out
+_SMOOTH_V = 4e-6          # s⁴, vertical root smoothness against contact height
+_LOWER_FOOT_M = 0.012     # height difference over which the carrying foot hands over
+_CONTACT_M = (0.004, 0.02)  # footskate cleanup: fully locked below, free above (lowest vertex, m)
+_LOCK_RELAX_S = 0.08        # seconds for a lifted foot's correction to fade
+_BLUR_S = 0.010             # temporal blur of the lowest-vertex heights
+_LOCK_BLUR_S = 0.02         # temporal blur of the footskate correction
 
 
 @dataclasses.dataclass
@@ -50,6 +53,7 @@ class Foot:
     anchor: np.ndarray   # (T, 3) heading frame, y = height above the ground
     yaw: np.ndarray      # (T,) radians about +Y
     pitch: np.ndarray    # (T,) heel raise about the ball (radians, > 0 lifts the heel)
+    knee: np.ndarray | None = None  # (T, 3) where the knee points; default the foot's forward
 
 
 class Rig:
@@ -93,7 +97,8 @@ class Rig:
             j = JOINTS[side]
             foot_rot = axis_rotation([0, 1, 0], foot.yaw) @ axis_rotation([1, 0, 0], foot.pitch)
             ankle = foot.anchor + foot_rot @ (self.J[j["ankle"]] - self.pivot[side])
-            self.leg_ik(R, root_pos, side, ankle, foot_rot, foot_rot @ np.array([0.0, 0.0, 1.0]))
+            pole = foot.knee if foot.knee is not None else foot_rot @ np.array([0.0, 0.0, 1.0])
+            self.leg_ik(R, root_pos, side, ankle, foot_rot, pole)
             # Toes stay flat on the floor while the heel lifts, and follow the foot in the air.
             grounded = 1.0 - smoothstep(foot.anchor[:, 1] / 0.04)
             R[:, j["foot"]] = axis_rotation([1, 0, 0], -foot.pitch * grounded)
@@ -117,7 +122,7 @@ class Rig:
         G, P = self.fk(R, root_pos)
         return two_bone_ik(G[:, j["collar"]], P[:, j["shoulder"]], self.J[j["elbow"]] - self.J[j["shoulder"]],
                            self.J[j["wrist"]] - self.J[j["elbow"]], ELBOW_HINGE[side], target, pole,
-                           max_bend=np.radians(150.0))
+                           max_bend=np.radians(150.0), soft=0.93)  # arms straighten gently
 
     def clip(self, R: np.ndarray, trans: np.ndarray, fps: float, kind: str) -> MotionClip:
         pose = matrix_to_axis_angle(R).reshape(len(R), 72)
@@ -149,7 +154,10 @@ class Rig:
             a = np.exp(-(y - y.min(axis=1, keepdims=True)) / _SOFT_CONTACT_M)
             a /= a.sum(axis=1, keepdims=True)
             a_step = 0.5 * (a[1:] + a[:-1])
-            out[side] = (y.min(axis=1), np.einsum("tv,tvc->tc", a_step, np.diff(v, axis=0)))
+            # The lowest vertex switches with kinks as the sole rolls (the mesh is polyhedral);
+            # a short temporal blur, defined in seconds, keeps what follows C1 at any fps.
+            low = gaussian_filter1d(y.min(axis=1), _BLUR_S * clip.fps, mode="nearest")
+            out[side] = (low, np.einsum("tv,tvc->tc", a_step, np.diff(v, axis=0)))
         return out
 
     def place_gait(self, R: np.ndarray, support: np.ndarray, fps: float, kind: str) -> MotionClip:
@@ -189,29 +197,32 @@ class Rig:
         return self.clip(R, trans, fps, kind)
 
     def _lock_feet(self, R, trans, height, moved, fps) -> np.ndarray:
-        """Footskate cleanup: while a foot is down, shift it (by leg IK) so its sole stays put.
+        """Footskate cleanup: a foot near the ground is shifted (by leg IK) so its sole stays put.
 
         The angle curves never keep both feet exactly still through double support, and a
-        toe may still reach down after its stance phase. Wherever a foot is within
-        _CONTACT_M of the ground, its correction integrates minus the sole's material
-        displacement and holds its lowest vertex on the ground, easing in and out.
+        toe may still reach down after its stance phase. A contact strength λ(height)
+        (1 on the ground, 0 from 2 cm up, smooth between) drives a leaky integrator: the
+        foot's correction moves against the sole's material displacement while λ = 1 and
+        relaxes to zero in the air; its lowest vertex is lowered by λ·height. Being a
+        smooth function of time, this keeps the motion C1 at any frame rate.
         """
         T = len(R)
-        t = np.arange(T) / fps
+        dt = 1.0 / fps
         root_pos = trans + self.J[0]
         G, P = self.fk(R, root_pos)
         R = R.copy()
+        strength = 1.0 - smoothstep((height - _CONTACT_M[0]) / (_CONTACT_M[1] - _CONTACT_M[0]))
+        relax = np.exp(-dt / _LOCK_RELAX_S)
         for i, side in enumerate(SIDES):
             j = JOINTS[side]
-            down = height[:, i] < _CONTACT_M
-            edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(int), [0]])))
             shift = np.zeros((T, 3))
-            for a, b in zip(edges[::2], edges[1::2]):
-                drift = np.zeros((T, 3))
-                drift[a + 1:b] = -np.cumsum(moved[a:b - 1, i], axis=0)
-                drift[b:] = drift[b - 1]
-                drift[:, 1] = -height[:, i]
-                shift += window(t, t[a], t[b - 1], _LOCK_EASE_S)[:, None] * drift
+            lam = 0.5 * (strength[1:, i] + strength[:-1, i])
+            for k in range(T - 1):
+                shift[k + 1] = shift[k] - lam[k] * moved[k, i] - (1 - lam[k]) * (1 - relax) * shift[k]
+            shift[:, 1] = -strength[:, i] * height[:, i]
+            # λ rises and falls within a few ms as a foot lands or leaves; a short blur of the
+            # correction turns those corners into bends (C1).
+            shift = gaussian_filter1d(shift, _LOCK_BLUR_S * fps, axis=0, mode="nearest")
             pole = P[:, j["knee"]] - 0.5 * (P[:, j["hip"]] + P[:, j["ankle"]])
-            self.leg_ik(R, root_pos, side, P[:, j["ankle"]] + shift, G[:, j["ankle"]], pole, soft=None)
+            self.leg_ik(R, root_pos, side, P[:, j["ankle"]] + shift, G[:, j["ankle"]], pole)
         return R
