@@ -8,10 +8,12 @@ dataset files are assembled from the chunks in sequence order. Hence `--resume`
 (skip cached chunks), `--shard i/N` (sequences with index % N == i) and `merge`
 (assemble the chunks of all shards) give the same bytes as one uninterrupted run.
 
-Per sequence: draw a subject (β), a clip and a placement → sample the clip at
-each frame's sweep start and end (the keyframes of the rolling shutter) → skin
-the body → scan with the ground, occluders and other people → crop the person →
-label the frame with the pose at the time the sweep passed over the person →
+Per sequence: draw a subject (β), a clip and a placement → find each sweep's
+firing window on the person (the first and last rays that can reach it) and
+sample the clip there (the rolling shutter's two keyframes; keyframes at sweep
+start and end would put swinging limbs 1-2 cm off, the chord of their arc) →
+skin the body → scan with the ground, occluders and other people → crop the
+person → label the frame with the pose at the mean time its points were fired →
 fix to 512 points (layout.fix_points_num).
 """
 
