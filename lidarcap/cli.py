@@ -18,6 +18,7 @@ from lidarcap.errors import InputError
 VERB_MODULES = (
     "motions.body_cli",
     "motions.mujoco_cli",
+    "motions.clips_cli",
     "simulate.cli",
     "train.datasets.cli",
     "train.cli",
