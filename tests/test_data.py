@@ -117,7 +117,7 @@ def test_rotation_moves_points_and_labels_consistently(body_split, normalize):
         # And they are a scan of the rotated body: each point near a rotated-body vertex.
         verts = body.forward(b["pose"].numpy().astype(float)).vertices
         d = np.linalg.norm(b["points"].numpy()[:, :, None] - verts[:, None], axis=-1).min(-1)
-        assert d.max() < 0.03
+        assert d.max() < 0.06   # scan noise is 1 cm per axis; an unrotated body is off by decimetres
 
 
 def test_scale_dropout_jitter(body_split):

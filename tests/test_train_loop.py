@@ -47,13 +47,13 @@ def _csv_without_time(directory):
 
 
 def test_resume_continues_exactly(splits, tmp_path):
-    full = loop.train(_cfg(splits, tmp_path / "full"))
+    full = loop.train(_cfg(splits, tmp_path / "full", epochs=2))
     part = loop.train(_cfg(splits, tmp_path / "part", epochs=1))
     assert part.epochs_done == 1
-    resumed = loop.train(_cfg(splits, tmp_path / "part", epochs=3), resume=True)
+    resumed = loop.train(_cfg(splits, tmp_path / "part", epochs=2), resume=True)
     a = loop.load_checkpoint(tmp_path / "full" / "last.pt")
     b = loop.load_checkpoint(tmp_path / "part" / "last.pt")
-    assert a["epoch"] == b["epoch"] == 3
+    assert a["epoch"] == b["epoch"] == 2 and resumed.epochs_done == 2
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     assert [r["train_loss"] for r in full.history] == [r["train_loss"] for r in resumed.history]

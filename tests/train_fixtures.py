@@ -1,9 +1,10 @@
 """Synthetic LiDARCap split files for the training tests, written with the layout writer.
 
-A stick-figure SMPL body (tests/smpl_fixtures.py) moves through random smooth
-poses; each frame's "scan" is the sensor-facing half of its posed vertices plus
-noise, fixed to 512 points with the official rule. Labels follow the official dump:
-`full_joints` = body joints at β = 0 without trans, `trans` = the body offset.
+A body (the stick figure of tests/smpl_fixtures.py, or the free body) moves through
+random smooth poses; each frame's "scan" is a random subset of the sensor-facing
+half of its posed vertices plus noise, fixed to 512 points with the official rule.
+Labels follow the official dump: `full_joints` = body joints at β = 0 without
+trans, `trans` = the body offset.
 """
 
 from __future__ import annotations
@@ -45,17 +46,33 @@ def smooth_poses(rs: np.random.Generator, n: int, amplitude: float = 0.5) -> np.
     return np.concatenate([root, body], axis=1)
 
 
+def posed(body: BodyModel, pose: np.ndarray, trans: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and skeleton joints (the official `full_joints` convention: the body's
+    joints, β = 0) in float64, through the torch twin (much faster for big meshes)."""
+    import torch
+
+    from motions.body_torch import TorchBody
+
+    tb = TorchBody(body.data, dtype=torch.float64)
+    with torch.no_grad():
+        v, j = tb(torch.as_tensor(pose, dtype=torch.float64),
+                  trans=None if trans is None else torch.as_tensor(trans, dtype=torch.float64))
+    return v.numpy(), j.numpy()
+
+
 def scan_frames(body: BodyModel, pose: np.ndarray, trans: np.ndarray, rs: np.random.Generator,
-                noise: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
-    """Sensor-facing posed vertices (+ noise) fixed to 512 points, and their raw counts."""
-    out = body.forward(pose, trans=trans)
+                points: tuple[int, int] = (80, 250), noise: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """A random subset of the sensor-facing posed vertices (+ noise) fixed to 512 points,
+    and the raw counts; the count range is that of the real dataset's typical frame."""
+    verts, joints = posed(body, pose, trans)
     clouds, counts = [], []
-    for v, pelvis in zip(out.vertices, out.joints[:, 0]):
+    for v, pelvis in zip(verts, joints[:, 0]):
         towards = -pelvis[:2] / np.linalg.norm(pelvis[:2])   # the sensor sits at the origin
-        facing = (v[:, :2] - pelvis[:2]) @ towards > -0.03
-        pts = v[facing] + rs.normal(0, noise, (int(facing.sum()), 3))
+        facing = np.flatnonzero((v[:, :2] - pelvis[:2]) @ towards > -0.03)
+        k = min(len(facing), int(rs.integers(points[0], points[1] + 1)))
+        pts = v[rs.choice(facing, k, replace=False)] + rs.normal(0, noise, (k, 3))
         clouds.append(fix_points_num(pts, rs))
-        counts.append(min(512, len(pts)))
+        counts.append(min(512, k))
     return np.stack(clouds), np.array(counts, dtype=float)
 
 
@@ -73,7 +90,7 @@ def write_synthetic_split(path: Path, body: BodyModel, n_seq: int, seed: int,
         walk = np.linspace(0.0, rs.uniform(-1.5, 1.5), n)
         trans = np.stack([(dist + walk) * np.cos(az), (dist + walk) * np.sin(az), np.full(n, -4.0)], axis=1)
         clouds, counts = scan_frames(body, pose, trans, rs)
-        joints = body.forward(pose).joints   # β = 0, no trans, as the official dump
+        joints = posed(body, pose)[1]   # β = 0, no trans, as the official dump
         idx = pad_to_windows(n, SEQ_LEN)
         seq = dict(pose=pose, shape=np.zeros((n, 10)), trans=trans, point_clouds=clouds,
                    points_num=counts, full_joints=joints, seq_id=np.full(n, first_seq_id + k),
@@ -90,6 +107,9 @@ def rotz(angle: float) -> np.ndarray:
 
 def tiny_model_config():
     """A LiDARCap small enough for unit tests on two cores (32 points, narrow layers)."""
-    from train.model import LiDARCapConfig
+    from train.model import LiDARCapConfig, SetAbstractionConfig
 
-    return LiDARCapConfig()
+    return LiDARCapConfig(
+        sa1=SetAbstractionConfig(npoint=16, radius=0.3, nsample=8, mlp=[16, 16, 32]),
+        sa2=SetAbstractionConfig(npoint=8, radius=0.6, nsample=8, mlp=[32, 32, 64]),
+        global_mlp=[64, 64], gru_hidden=32, gru_layers=2, stgcn_channels=[32, 16, 16])

@@ -462,6 +462,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
             row: dict[str, float] = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"]}
             row.update({f"train_{k}": v / n_windows for k, v in sums.items()})
             row["train_windows"] = n_windows
+            if dist.active:
+                _average_buffers(unwrap(model), dist)
             # Stepped on the training loss, as the official code does.
             scheduler.step(row["train_loss"])
             if not all(torch.isfinite(p).all() for p in model.parameters()):
@@ -496,6 +498,19 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
         log.close()
     return TrainResult(epochs_done=len(history), history=history, best=best, checkpoint_dir=out_dir,
                        model=unwrap(model))
+
+
+def _average_buffers(model: nn.Module, dist: DistInfo) -> None:
+    """Average float buffers (BatchNorm running statistics) over the ranks.
+
+    DDP only copies rank 0's buffers at the start of each forward pass, so after an
+    epoch every replica holds statistics of its own shard; the average covers all
+    the data and leaves the replicas identical.
+    """
+    for name, buf in model.named_buffers():
+        if buf.is_floating_point() and not name.startswith("body."):  # the body layer is fixed
+            torch.distributed.all_reduce(buf)
+            buf.div_(dist.world)
 
 
 def _gather_rng(dist: DistInfo) -> list[dict[str, Any]]:

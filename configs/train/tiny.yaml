@@ -1,0 +1,35 @@
+# A small LiDARCap that trains on two CPU cores in a few minutes and clearly learns
+# (tests/test_tiny_training.py): 64 points per frame, narrow layers, a higher lr.
+# Point data.train / data.val at small simulated splits (`lidarcap simulate`).
+data:
+  train: [runs/simulate/tiny/lidarcap_train.hdf5]
+  val: [runs/simulate/tiny/lidarcap_test.hdf5]
+  normalize: trans
+  num_points: 64
+  augment:
+    enabled: true
+    rotate_z_deg: 180.0
+    scale: [0.95, 1.05]
+    dropout_max: 0.2
+    dropout_min_keep: 40
+    jitter_sigma: 0.005
+    jitter_clip: 0.02
+model:
+  sa1: {npoint: 32, radius: 0.25, nsample: 16, mlp: [32, 32, 64]}
+  sa2: {npoint: 16, radius: 0.5, nsample: 16, mlp: [64, 64, 128]}
+  global_mlp: [128, 256]
+  gru_hidden: 128
+  gru_layers: 2
+  dropout: 0.1
+  stgcn_channels: [64, 32, 32]
+  stgcn_dropout: 0.1
+optim:
+  lr: 1.0e-3
+batch_size: 8
+eval_batch_size: 16
+epochs: 30
+seed: 0
+device: auto
+body: free
+checkpoint_dir: runs/train/tiny
+best_on: val_mpjpe

@@ -1,0 +1,146 @@
+"""Evaluate a checkpoint on split files with the official protocol (lidarcap.md §5).
+
+Predicted rotation matrices → axis-angle poses; `train.metrics.evaluate_poses`
+poses both prediction and ground truth with β = 0 and no translation,
+root-aligns and scores them. Outputs in `out`:
+
+- metrics.json: every metric, overall and per distance bin, plus run details;
+- metrics.md: a table with the columns of the paper's Table 1;
+- per_distance.png: MPJPE / PA-MPJPE per distance bin (padding left out) with frame
+  counts;
+- predictions.npz: `pred_rotmats` (W, 16, 24, 3, 3) float64 as the official
+  released predictions, and `pred_pose` / `gt_pose` (F, 72).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from lidarcap.atomic import atomic_path, write_bytes, write_text
+from lidarcap.config import to_dict
+
+# Paper Table 1 column order and headers.
+TABLE_COLUMNS = (("mpjpe", "MPJPE (mm)"), ("pa_mpjpe", "PA-MPJPE (mm)"), ("pck_0.5", "PCK@0.5"),
+                 ("pck_0.3", "PCK@0.3"), ("accel", "Accel (mm/f²)"), ("pve", "PVE (mm)"))
+
+
+@dataclasses.dataclass
+class EvalReport:
+    metrics: dict
+    table: str
+    files: list[Path]
+
+
+def markdown_table(rows: Sequence[tuple[str, dict]]) -> str:
+    """Rows of (label, metrics) as a markdown table in the paper's column order."""
+    head = "| Method | " + " | ".join(h for _, h in TABLE_COLUMNS) + " |"
+    sep = "|---|" + "|".join("---:" for _ in TABLE_COLUMNS) + "|"
+    lines = [head, sep]
+    for label, m in rows:
+        cells = []
+        for key, _ in TABLE_COLUMNS:
+            v = m.get(key)
+            if v is None or (isinstance(v, float) and not np.isfinite(v)):
+                cells.append("–")
+            elif key.startswith("pck"):
+                cells.append(f"{v:.3f}")
+            else:
+                cells.append(f"{v:.2f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_per_distance(bins: list[dict], title: str) -> bytes:
+    """PNG bytes: MPJPE and PA-MPJPE per distance bin, frame counts on top."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [b["label"] for b in bins]
+    x = np.arange(len(bins))
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    w = 0.38
+    mp = [b["mpjpe"] for b in bins]
+    pa = [b["pa_mpjpe"] for b in bins]
+    ax.bar(x - w / 2, mp, w, label="MPJPE")
+    ax.bar(x + w / 2, pa, w, label="PA-MPJPE")
+    for xi, b, top in zip(x, bins, np.fmax(mp, pa)):
+        ax.annotate(f"n={b['n_frames']}", (xi, top), ha="center", va="bottom", fontsize=8,
+                    xytext=(0, 2), textcoords="offset points")
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("distance to the sensor (m)")
+    ax.set_ylabel("error (mm)")
+    ax.set_title(title)
+    ax.set_ylim(0, 1.2 * float(np.nanmax(np.fmax(mp, pa))))   # room for the counts and legend
+    ax.legend(loc="upper left", ncol=2)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out: str | Path, *,
+                        normalize: str | None = None, body: str | None = None, device: str = "auto",
+                        batch_size: int = 16, amp: bool = False, progress: bool = True) -> EvalReport:
+    import torch
+
+    from motions.body import load_body_model
+    from train.data import WindowDataset
+    from train.loop import model_from_checkpoint, predict, resolve_device
+    from train.metrics import evaluate_poses
+    from train.rotations import rotmats_to_pose
+
+    model, cfg = model_from_checkpoint(checkpoint)
+    data_cfg = cfg.data if normalize is None else dataclasses.replace(cfg.data, normalize=normalize)
+    ds = WindowDataset(list(data), data_cfg, seed=cfg.seed, train=False)
+    dev = resolve_device(device)
+    rot, gt_pose, valid, dist = [], [], [], []
+    for pred, batch in predict(model, ds, batch_size, dev, amp, progress):
+        rot.append(pred["rotmats"].double())
+        gt_pose.append(batch["pose"].double())
+        valid.append(batch["valid"])
+        dist.append(batch["distance"].double())
+    rotmats = torch.cat(rot)                                  # (W, T, 24, 3, 3)
+    pred_pose = rotmats_to_pose(rotmats).reshape(-1, 72).numpy()
+    gt = torch.cat(gt_pose).reshape(-1, 72).numpy()
+    valid_np = torch.cat(valid).reshape(-1).numpy()
+    dist_np = torch.cat(dist).reshape(-1).numpy()
+    metrics_body = load_body_model(body if body is not None else cfg.body)
+    # The official numbers include the end-padding frames (lidarcap.md §1.4); the
+    # second set leaves them out, so repeated frames do not flatter the accel error.
+    has_dist = bool(np.all(np.isfinite(dist_np)))
+    official = evaluate_poses(pred_pose, gt, metrics_body, distances=dist_np if has_dist else None)
+    unpadded = evaluate_poses(pred_pose[valid_np], gt[valid_np], metrics_body,
+                              distances=dist_np[valid_np] if has_dist else None)
+
+    out = Path(out)
+    label = f"LiDARCap ({Path(checkpoint).name}, input − {data_cfg.normalize})"
+    report = {
+        "checkpoint": str(checkpoint), "data": [str(p) for p in data], "normalize": data_cfg.normalize,
+        "body": metrics_body.name, "windows": len(ds), "frames": int(len(gt)),
+        "padded_frames": int((~valid_np).sum()), "official": official, "unpadded": unpadded,
+        "config": to_dict(cfg),
+    }
+    table = markdown_table([(label, official), ("  without padded frames", unpadded)])
+    files = [out / "metrics.json", out / "metrics.md", out / "per_distance.png", out / "predictions.npz"]
+    write_text(files[0], json.dumps(report, indent=2) + "\n")
+    notes = (f"{len(gt)} frames ({int((~valid_np).sum())} of them end padding) in {len(ds)} windows of "
+             f"{', '.join(str(p) for p in data)}; body '{metrics_body.name}', β = 0, root-aligned.")
+    write_text(files[1], f"# {label}\n\n{table}\n{notes}\n")
+    bins = [b for b in unpadded.get("bins", []) if b["n_frames"] > 0]
+    write_bytes(files[2], plot_per_distance(bins, label) if bins else plot_per_distance(
+        [{"label": "all", **unpadded}], label + " (no distances in the data)"))
+    with atomic_path(files[3]) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, pred_rotmats=rotmats.numpy(), pred_pose=pred_pose, gt_pose=gt,
+                                valid=valid_np, distance=dist_np)
+    return EvalReport(metrics=report, table=table, files=files)
