@@ -89,6 +89,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     for p in sources.choices.values():
         p.set_defaults(func=_prepare)
 
+    ev = verbs.add_parser("evaluate", help="run a checkpoint over prepared crops and score it",
+                          description="Label-free point-to-surface scores and coverage for every crop, "
+                                      "MPJPE/PCK on mapped Waymo keypoints where present, and overlays. "
+                                      "Writes metrics.json, metrics.md, overlays.png and per_frame.npz "
+                                      "to --out (see train/crop_eval.py for the protocol).")
+    ev.add_argument("--checkpoint", required=True, type=Path)
+    ev.add_argument("--data", required=True, nargs="+", type=Path, help="prepared crop file(s) (.hdf5)")
+    ev.add_argument("--out", required=True, type=Path, help="output directory")
+    ev.add_argument("--body", default=None,
+                    help="body model: 'free' or an SMPL .pkl/.npz (default: the checkpoint's)")
+    ev.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    ev.add_argument("--batch-size", type=int, default=16, help="windows per forward pass")
+    ev.add_argument("--near", type=float, default=0.05,
+                    help="a point within this distance of the surface counts as covered, m (default 0.05)")
+    ev.add_argument("--overlays", type=int, default=6, help="frames drawn in overlays.png (default 6)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=_evaluate)
+
 
 def _reader_kwargs(args: argparse.Namespace) -> dict:
     from lidarcap.config import from_dict
@@ -127,4 +145,18 @@ def _prepare(args: argparse.Namespace) -> int:
                       body=getattr(args, "body", "free"), name=args.name, progress=not args.quiet)
         print(f"{res.path}: {res.frames} frames (with padding); index {res.index_path}")
         print(res.summary.format())
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from lidarcap.errors import InputError
+    from train.crop_eval import evaluate_crops
+
+    if not args.near > 0 or args.overlays < 1 or args.batch_size < 1:
+        raise InputError("--near must be > 0, --overlays and --batch-size at least 1")
+    report = evaluate_crops(args.checkpoint, args.data, args.out, body=args.body, device=args.device,
+                            batch_size=args.batch_size, near_m=args.near, overlays=args.overlays,
+                            progress=not args.quiet)
+    print(report.table)
+    print(f"wrote {', '.join(str(p) for p in report.files)}")
     return 0
