@@ -66,7 +66,8 @@ def walking_frames(n: int, seed: int = 0):
         man = Mannequin()
         verts = np.stack([man.vertices(0.6 * k) for k in range(n + 1)])
         faces, name, feet = man.faces, "mannequin", 0.0
-    keys = np.empty((n, 2) + verts.shape[1:])
+    # float32, as the dataset's batched skinning hands them to the scanner.
+    keys = np.empty((n, 2) + verts.shape[1:], np.float32)
     dist = rng.uniform(12.0, 28.0, n)
     for k in range(n):
         bearing, heading = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)

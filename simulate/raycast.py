@@ -221,7 +221,8 @@ class Keyframes:
         return j, float((t - self.times[j]) / (self.times[j + 1] - self.times[j]))
 
     def at(self, j: int, w: float, index=slice(None)) -> np.ndarray:
-        """Vertices (or vertices[index]) at segment j, weight w, in float64."""
+        """Vertices (or vertices[index]) at segment j, weight w, computed as `write` does
+        (in the keyframes' dtype), so they match the triangles Embree sees."""
         if w == 0.0:
             return self.vertices[j][index]
         return self.vertices[j][index] + w * self.deltas[j][index]
@@ -238,9 +239,11 @@ class Keyframes:
         """An upper bound on any vertex's speed (m/s)."""
         if len(self.deltas) == 0:
             return 0.0
-        d = self.deltas.reshape(len(self.deltas), -1)
-        step = np.maximum(d.max(axis=1), -d.min(axis=1))        # largest coordinate change per segment
-        return float(np.max(np.sqrt(3.0) * step / np.diff(self.times)))
+        d = self.deltas.reshape(len(self.deltas), -1, 3)
+        # Largest displacement per segment; a matrix-vector product sums the squares fastest.
+        step = np.sqrt(((d * d) @ np.ones(3, d.dtype)).max(axis=1))
+        # Headroom for the rounding of a float32 sum of squares.
+        return float(np.max(step / np.diff(self.times))) * (1.0 + 1e-5)
 
 
 def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.ndarray, dirs: np.ndarray,

@@ -68,7 +68,11 @@ def _as_mesh(item: Any, where: str) -> tuple[np.ndarray, np.ndarray, float | Non
 
 
 def _check_vertices(v: Any, where: str, keyframes: bool = False, finite: bool = True) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
+    # float32 stays float32: it is what Embree reads, and skinned bodies come as float32,
+    # so per-frame interpolation runs without float64 copies.
+    v = np.asarray(v)
+    if v.dtype != np.float32:
+        v = v.astype(np.float64, copy=False)
     ok = v.ndim == 2 and v.shape[1] == 3 or (keyframes and v.ndim == 3 and v.shape[2] == 3)
     if not ok or v.shape[-2] == 0:
         want = "(V,3) or keyframes (K,V,3)" if keyframes else "(V,3)"
