@@ -21,6 +21,7 @@ VERB_MODULES = (
     "motions.clips_cli",
     "simulate.cli",
     "train.datasets.cli",
+    "lidarcap.sensor_check_cli",
     "train.cli",
 )
 
