@@ -18,7 +18,7 @@ from tests.test_waymo import segment
 from tests.train_fixtures import stick_body, tiny_model_config
 from train import loop
 from train.config import TrainConfig
-from train.crop_eval import fit_translation, keypoint_errors
+from train.crop_eval import fit_translation, keypoint_errors, surface_scores
 from train.data import DataConfig
 from train.datasets.boxes import CropOptions
 from train.datasets.prepare import prepare
@@ -60,6 +60,16 @@ def test_box_distances_are_the_analytic_offsets():
     np.testing.assert_allclose(d, want, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(pts - q, axis=1), d, atol=1e-12)
     np.testing.assert_allclose(q[0], [0.3, 0.1, 0.25], atol=1e-12)
+
+
+def test_surface_scores_share_near_and_parts():
+    box = trimesh.creation.box(extents=(2.0, 1.0, 0.5))
+    part = (box.vertices[:, 0] > 0).astype(int) * 5          # +x corners: part 5, -x corners: part 0
+    pts = np.array([[0.9, 0.0, 0.27], [0.9, 0.1, 0.26], [0.8, 0.0, 0.40], [-0.9, 0.0, 0.45]])
+    r = surface_scores(pts, box.vertices, box.faces, part, near_m=0.05)
+    assert r["mean"] == pytest.approx(np.mean([0.02, 0.01, 0.15, 0.2]))
+    assert r["near"] == 0.5
+    assert r["parts"] == pytest.approx(1 / 24)               # only part 5 holds near points
 
 
 def test_mesh_distance_matches_brute_force():

@@ -112,7 +112,7 @@ def fit_translation(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
 
 
 def surface_scores(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, vertex_part: np.ndarray,
-                   near_m: float = NEAR_M) -> dict:
+                   near_m: float = NEAR_M, n_parts: int = 24) -> dict:
     """Label-free scores of one frame: distances (m), share near the surface, parts hit."""
     d, face, q = point_mesh_distance(points, vertices, faces)
     tri = faces[face]
@@ -120,7 +120,6 @@ def surface_scores(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, 
     corner = np.argmin(np.linalg.norm(vertices[tri] - q[:, None], axis=-1), axis=1)
     parts = vertex_part[tri[np.arange(len(tri)), corner]]
     near = d < near_m
-    n_parts = int(vertex_part.max()) + 1
     return {"mean": float(d.mean()), "median": float(np.median(d)), "near": float(near.mean()),
             "parts": float(len(np.unique(parts[near])) / n_parts), "distances": d}
 
