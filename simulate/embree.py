@@ -12,6 +12,10 @@ Choices measured on the 2-core machine (benchmarks/simulate_bench.py):
 - Rays are traced 16 at a time with `rtcIntersect16` (Embree 4 has no stream
   API): about 12x the rays/s of a ctypes loop over `rtcIntersect1`. Packets are
   laid out in one numpy buffer, so the only per-packet Python work is one call.
+- `compact=True` sets RTC_SCENE_FLAG_COMPACT: leaves index the shared vertex buffer
+  instead of holding copies of the triangles, so a refit only recomputes bounds
+  (0.11 ms instead of 0.37 ms for the 27k-face free body) but traversal is ~35 %
+  slower. It pays while a refit serves fewer than ~9000 rays, as in a culled scan.
 - RTC_SCENE_FLAG_ROBUST is off: it cost 35 % of the traversal time.
 """
 
@@ -33,6 +37,7 @@ _RTC_GEOMETRY_TYPE_TRIANGLE = 0
 _RTC_BUILD_QUALITY_LOW = 0
 _RTC_BUILD_QUALITY_REFIT = 3
 _RTC_SCENE_FLAG_DYNAMIC = 1
+_RTC_SCENE_FLAG_COMPACT = 2
 INVALID_ID = 0xFFFFFFFF
 
 # RTCRayHit16 is struct-of-arrays, 16 lanes of 4 bytes per field, 64-byte aligned.
@@ -140,11 +145,13 @@ def default_device() -> Device:
 class Scene:
     """Triangle meshes in one Embree scene; dynamic meshes are refit in place."""
 
-    def __init__(self, device: Device | None = None):
+    def __init__(self, device: Device | None = None, compact: bool = False):
+        """compact: leaves index the vertex buffer (cheap refits, slower traversal)."""
         self.device = device or default_device()
         self._lib = self.device._lib
         self.handle = self._lib.rtcNewScene(self.device.handle)
-        self._lib.rtcSetSceneFlags(self.handle, _RTC_SCENE_FLAG_DYNAMIC)
+        self._lib.rtcSetSceneFlags(self.handle, _RTC_SCENE_FLAG_DYNAMIC
+                                   | (_RTC_SCENE_FLAG_COMPACT if compact else 0))
         self._lib.rtcSetSceneBuildQuality(self.handle, _RTC_BUILD_QUALITY_LOW)
         self._geoms: list[int] = []          # geometry handles, index = geomID
         self._vertex_buffers: list[np.ndarray] = []

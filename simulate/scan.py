@@ -131,7 +131,8 @@ class Scanner:
                  extra_meshes: Sequence[Any] | None = None):
         self.faces = _check_faces(faces, num_vertices, "faces").astype(np.int64)
         self.num_vertices = num_vertices
-        self.scene = Scene()
+        # A culled frame casts a few hundred rays per refit: cheap refits beat fast traversal.
+        self.scene = Scene(compact=True)
         self.body_id = self.scene.add_mesh(np.zeros((num_vertices, 3)), self.faces, dynamic=True)
         self.extras = [_as_mesh(m, f"extra_meshes[{i}]") for i, m in enumerate(extra_meshes or ())]
         self.dynamic = [i for i, (v, _, _) in enumerate(self.extras) if v.ndim == 3]
