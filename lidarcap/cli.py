@@ -23,6 +23,7 @@ VERB_MODULES = (
     "train.datasets.cli",
     "lidarcap.sensor_check_cli",
     "train.cli",
+    "lidarcap.pipeline_cli",
 )
 
 

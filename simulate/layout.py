@@ -73,6 +73,27 @@ def fix_points_num(points: np.ndarray, rng: np.random.Generator, n: int = NUM_PO
     return points[rng.choice(k, n, replace=True)]
 
 
+def unfix_points(cloud: np.ndarray, num: int) -> np.ndarray | None:
+    """The raw points behind a fixed cloud, where the rule allows recovering them.
+
+    Below n points every ⌊n/k⌋-th row is an original point; the result is checked by
+    re-applying the rule. At n or more points the rule sampled with replacement and
+    nothing can be recovered: returns None then, or when `cloud` does not follow the rule.
+    """
+    cloud = np.asarray(cloud)
+    num = int(num)
+    if num <= 0 or num >= len(cloud):
+        return None
+    raw = cloud[: num * (len(cloud) // num): len(cloud) // num]
+    return raw if np.array_equal(fix_points_num(raw, np.random.default_rng(0), len(cloud)), cloud) else None
+
+
+def frame_points(cloud: np.ndarray, num: int) -> np.ndarray:
+    """A frame's points for display and scoring: the raw ones where recoverable, else the cloud."""
+    raw = unfix_points(cloud, num)
+    return cloud if raw is None else raw
+
+
 def pad_to_windows(n_frames: int, seq_len: int = SEQ_LEN) -> np.ndarray:
     """Frame indices of one sequence padded to a multiple of seq_len by repeating its last frame."""
     if n_frames <= 0:

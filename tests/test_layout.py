@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from lidarcap.errors import InputError
-from simulate.layout import fix_points_num, pad_to_windows, read_split, write_split
+from simulate.layout import fix_points_num, frame_points, pad_to_windows, read_split, unfix_points, write_split
 
 
 def _frames(n, rng):
@@ -76,3 +76,13 @@ def test_bad_files_get_clear_errors(tmp_path):
         h5["pose"] = np.zeros((2, 72))
     with pytest.raises(InputError, match="'shape' is missing"):
         read_split(tmp_path / "nolabel.hdf5")
+
+
+def test_unfix_recovers_raw_points_below_512():
+    rng = np.random.default_rng(5)
+    for n in (1, 7, 30, 200, 511):
+        raw = rng.normal(size=(n, 3))
+        np.testing.assert_array_equal(unfix_points(fix_points_num(raw, rng), n), raw)
+    big = fix_points_num(rng.normal(size=(900, 3)), rng)
+    assert unfix_points(big, 512) is None and frame_points(big, 512) is big
+    assert unfix_points(rng.normal(size=(512, 3)), 40) is None  # not made by the rule

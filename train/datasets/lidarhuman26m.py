@@ -247,7 +247,7 @@ class LiDARHuman26M(Reader):
     def _from_hdf5(self) -> Iterator[CropSequence]:
         import h5py
 
-        from simulate.layout import NUM_POINTS, fix_points_num, read_split
+        from simulate.layout import NUM_POINTS, read_split
 
         with h5py.File(self.root, "r") as h5:
             extras = [k for k in ("seq_id", "is_pad", "frame_id") if k in h5]
@@ -270,7 +270,7 @@ class LiDARHuman26M(Reader):
                 num = int(data["points_num"][i])
                 if not 1 <= num <= NUM_POINTS:
                     raise InputError(f"{self.root}: points_num[{i}] = {num}; expected 1..{NUM_POINTS}")
-                raw.append(self._unfix(cloud, num, fix_points_num, i))
+                raw.append(self._unfix(cloud, num, i))
             ids = data["frame_id"][idx] if "frame_id" in data else idx
             s = CropSequence(
                 source=self.name, source_id=f"{self.name}/{self.root.name}/{g}",
@@ -282,18 +282,19 @@ class LiDARHuman26M(Reader):
             self.summary.keep(s)
             yield s
 
-    def _unfix(self, cloud: np.ndarray, num: int, fix_points_num, index: int) -> np.ndarray:
+    def _unfix(self, cloud: np.ndarray, num: int, index: int) -> np.ndarray:
         """The raw points behind a fixed 512-point cloud, where the official rule allows it.
 
         Below 512 points the rule repeats each point ⌊512/n⌋ times in place, so every
         k-th row is an original point; at 512 or more it drew with replacement and the
         stored cloud is all that is left.
         """
+        from simulate.layout import unfix_points
+
         if num >= len(cloud):
             return cloud
-        k = len(cloud) // num
-        raw = cloud[: num * k: k]
-        if np.array_equal(fix_points_num(raw, np.random.default_rng(0)), cloud):
+        raw = unfix_points(cloud, num)
+        if raw is not None:
             return raw
         self.summary.warn("cloud does not follow the official 512-point rule; kept as stored",
                           f"{self.root}:{index}")

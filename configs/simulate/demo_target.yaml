@@ -1,0 +1,20 @@
+# The demo's held-out target domain, standing in for real data: another sensor preset
+# (OS1-64), stronger range noise, other subjects and another motion mix. Fine-tuning sees
+# a small fraction of its training sequences; its test split scores every model.
+seed: 2
+sensor: ouster-os1-64
+noise: {range_sigma_m: 0.05}
+body: free
+motions:
+  kinds: [walking, waving, drinking, clapping, kicking, picking_up, looking_around, crossing_arms]
+  style:
+    walking: {turning: [-40.0, 40.0]}
+subjects: {count: 4, betas_std: 1.5}
+train: {sequences: 8, frames: 32}
+test: {sequences: 4, frames: 32}
+scene:
+  mount: {heights: [4.9, 5.7], tilt_deg: [8.0, 12.0]}
+  placement: {distance: table}
+crop: {rule: ideal}
+empty_frames: skip
+output: {hdf5: true, release: false, summary: true, summary_scans: 4}

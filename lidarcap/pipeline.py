@@ -1,0 +1,205 @@
+"""`lidarcap run`: simulate → pretrain → fine-tune (when a target domain is set) → evaluate,
+then a report folder with the paper-style tables and figures.
+
+Every stage is cached by a content hash of its config and inputs (lidarcap.runner), so
+a rerun skips finished stages and an interrupted one resumes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from lidarcap.atomic import write_text
+from lidarcap.config import ConfigError, load_config, rng, to_dict
+from lidarcap.runner import (Dataset, Runner, baseline_evaluation, mean_pose, points_and_distance,
+                             write_json)
+
+
+@dataclasses.dataclass
+class DomainConfig:
+    """A data domain: simulated from a simulate config, or existing split files."""
+
+    simulate: Path | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    train: list[Path] = field(default_factory=list)
+    test: list[Path] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if (self.simulate is None) == (not (self.train or self.test)):
+            raise ConfigError("expected either 'simulate' (a simulate config) or 'train'/'test' split files")
+        if self.simulate is None and self.overrides:
+            raise ConfigError("key 'overrides' applies to 'simulate' only")
+
+
+@dataclasses.dataclass
+class FinetuneConfig:
+    config: Path | None = None          # default: the pretraining config
+    overrides: dict[str, Any] = field(default_factory=dict)
+    fraction: float = field(default=0.1, metadata=rng(0.0, 1.0, lo_open=True))
+    freeze_encoder: bool = False
+    scratch: bool = True                # also train from scratch on the same labels
+
+
+@dataclasses.dataclass
+class PipelineConfig:
+    name: str = "pipeline"
+    out: Path = Path("runs/pipeline")
+    source: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
+    target: DomainConfig | None = None
+    pretrain: Path = Path("configs/train/tiny.yaml")
+    pretrain_overrides: dict[str, Any] = field(default_factory=dict)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    examples: int = field(default=4, metadata=rng(0, 16))
+    distance_edges: list[float] = field(default_factory=lambda: [11.0, 14.0, 17.0, 20.0, 23.0, 26.0, 29.0])
+    progress: bool = True
+
+
+def load_pipeline_config(path: str | Path, overrides: dict[str, Any] | None = None) -> PipelineConfig:
+    return load_config(PipelineConfig, path, overrides)
+
+
+def _domain(runner: Runner, name: str, d: DomainConfig) -> Dataset:
+    if d.simulate is not None:
+        return runner.simulate(name, d.simulate, d.overrides)
+    return runner.real(name, d.train, d.test)
+
+
+def run_pipeline(cfg: PipelineConfig) -> Path:
+    """Run every stage (cached) and write `<out>/report/report.md`; returns its path."""
+    t0 = time.perf_counter()
+    runner = Runner(cfg.out, progress=cfg.progress)
+    source = _domain(runner, "source", cfg.source)
+    pre = runner.train("pretrain", cfg.pretrain, source, overrides=cfg.pretrain_overrides)
+    evals = [runner.evaluate("pretrain-on-source", pre, source)]
+    runs = [pre]
+    target = None
+    if cfg.target is not None:
+        target = _domain(runner, "target", cfg.target)
+        ft_cfg = cfg.finetune.config or cfg.pretrain
+        ft_over = {**cfg.pretrain_overrides, **cfg.finetune.overrides}
+        evals.append(runner.evaluate("pretrain-on-target", pre, target))
+        ft = runner.train("finetune", ft_cfg, target, overrides=ft_over, init=pre,
+                          freeze=cfg.finetune.freeze_encoder, fraction=cfg.finetune.fraction)
+        runs.append(ft)
+        evals.append(runner.evaluate("finetune-on-target", ft, target))
+        if cfg.finetune.scratch:
+            sc = runner.train("scratch", ft_cfg, target, overrides=ft_over, fraction=cfg.finetune.fraction)
+            runs.append(sc)
+            evals.append(runner.evaluate("scratch-on-target", sc, target))
+    # Context for the numbers: the mean training pose, scored like a model.
+    from motions.body import load_body_model
+
+    body = load_body_model(checkpoint_body(pre["checkpoint"]))
+    still = mean_pose(source.train)
+    baselines = [baseline_evaluation("mean-pose-on-source", still, source, body)]
+    if target is not None:
+        baselines.append(baseline_evaluation("mean-pose-on-target", still, target, body))
+    return write_report(cfg, runner, source, target, runs, evals, baselines, body, time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------- report
+
+_ROW_LABELS = {
+    "pretrain-on-source": "Pretrained on source, tested on source",
+    "pretrain-on-target": "Pretrained on source, tested on target (zero-shot)",
+    "finetune-on-target": "Pretrain + fine-tune, tested on target",
+    "scratch-on-target": "Scratch on target labels, tested on target",
+    "mean-pose-on-source": "Mean training pose (baseline), tested on source",
+    "mean-pose-on-target": "Mean training pose (baseline), tested on target",
+}
+
+
+def _example_frames(ev: dict, data: Dataset, n: int, body) -> list[dict]:
+    """Frames spread over distance with points, GT and predicted meshes in the sensor frame."""
+    import h5py
+
+    from simulate.layout import frame_points
+
+    pred = np.load(ev["predictions"])
+    keys = ("pose", "shape", "trans", "point_clouds", "points_num")
+    with h5py.File(data.test[0], "r") as h5:
+        arrays = {k: h5[k][()] for k in keys}
+        dist = h5["distance"][()] if "distance" in h5 else np.full(len(arrays["pose"]), np.nan)
+    m = min(len(arrays["pose"]), len(pred["gt_pose"]))
+    # Predictions follow the file's frame order; check that before trusting the pairing.
+    if not np.allclose(pred["gt_pose"][:m], arrays["pose"][:m], atol=1e-5):
+        return []
+    valid = pred["valid"][:m].astype(bool) & np.isfinite(dist[:m])
+    idx = np.flatnonzero(valid)
+    if not len(idx) or n == 0:
+        return []
+    chosen = idx[np.argsort(dist[idx])][np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int)]
+    out = []
+    for i in chosen:
+        gt = body.forward(arrays["pose"][i], arrays["shape"][i], arrays["trans"][i])
+        pr = body.forward(pred["pred_pose"][i], arrays["shape"][i], arrays["trans"][i])
+        points = frame_points(arrays["point_clouds"][i], arrays["points_num"][i])
+        err = np.linalg.norm((pr.joints[0] - pr.joints[0, :1]) - (gt.joints[0] - gt.joints[0, :1]), axis=1).mean()
+        out.append(dict(points=points, gt_vertices=gt.vertices[0], pred_vertices=pr.vertices[0],
+                        distance=float(dist[i]), n_points=int(arrays["points_num"][i]), mpjpe=1000 * err))
+    return out
+
+
+def checkpoint_body(checkpoint: str | Path) -> str:
+    """The body a training run used, from the config.yaml beside its checkpoints."""
+    return yaml.safe_load(Path(checkpoint).with_name("config.yaml").read_text())["body"]
+
+
+def write_report(cfg: PipelineConfig, runner: Runner, source: Dataset, target: Dataset | None,
+                 runs: list[dict], evals: list[dict], baselines: list[dict], body, seconds: float) -> Path:
+    from lidarcap import report
+    from train.evaluate import markdown_table
+
+    folder = Path(cfg.out) / "report"
+    folder.mkdir(parents=True, exist_ok=True)
+    figures = {"training_curves.png": report.training_curves(runs, folder / "training_curves.png"),
+               "mpjpe_vs_distance.png": report.metric_vs_distance(evals, folder / "mpjpe_vs_distance.png")}
+    domains = {"source": points_and_distance(source.train + source.test)}
+    if target is not None:
+        domains["target"] = points_and_distance(target.train + target.test)
+    figures["points_vs_distance.png"] = report.points_vs_distance(domains, folder / "points_vs_distance.png",
+                                                                  cfg.distance_edges)
+    shown = evals[-2] if target is not None and cfg.finetune.scratch else evals[-1]
+    shown_data = target if target is not None else source
+    frames = _example_frames(shown, shown_data, cfg.examples, body)
+    if frames:
+        figures["example_scans.png"] = report.example_scans(frames, body.faces, folder / "example_scans.png")
+
+    rows = [(_ROW_LABELS.get(ev["name"], ev["name"]), ev["unpadded"]) for ev in evals + baselines]
+    official_rows = [(_ROW_LABELS.get(ev["name"], ev["name"]), ev["official"]) for ev in evals]
+    lines = [f"# lidarcap-synth report: {cfg.name}", "",
+             f"Total time {seconds:.0f} s (cached stages count as 0).", "",
+             "## Results (Table 1 layout; test frames without end padding)", "", markdown_table(rows),
+             "The official protocol (lidarcap.md §5) counts the end-padding frames too:", "",
+             markdown_table(official_rows),
+             "Metrics: β = 0 body, root-aligned, 24 joints, mm; PCK thresholds 153.8 / 256.4 mm; "
+             "Accel in mm/frame² over concatenated frames. Input = points − GT trans unless the "
+             "training config says `normalize: centroid`.", ""]
+    if target is not None:
+        lines += [f"Fine-tuning and scratch use {100 * cfg.finetune.fraction:g} % of the target's training "
+                  f"sequences{' with a frozen encoder' if cfg.finetune.freeze_encoder else ''}.", ""]
+    lines += ["## Data", ""]
+    for name, (counts, dist) in domains.items():
+        ok = np.isfinite(dist)
+        lines.append(f"- {name}: {len(counts)} frames, points per frame median {np.median(counts):.0f} "
+                     f"(range {counts.min()}–{counts.max()}), distance "
+                     f"{np.nanmin(dist) if ok.any() else float('nan'):.1f}–"
+                     f"{np.nanmax(dist) if ok.any() else float('nan'):.1f} m")
+    lines += ["", "## Figures", ""]
+    lines += [f"![{k}]({k})" for k in figures]
+    lines += ["", "## Timings (s)", "", "| stage | seconds |", "|---|---:|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in runner.timings.items()]
+    lines += ["", "## Settings", "", "```yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False).rstrip(), "```", ""]
+    path = folder / "report.md"
+    write_text(path, "\n".join(lines))
+    write_json(folder / "results.json", {"evaluations": evals, "baselines": baselines, "timings": runner.timings,
+                                         "runs": [{k: r[k] for k in ("name", "key", "checkpoint", "best", "epochs")}
+                                                  for r in runs]})
+    return path

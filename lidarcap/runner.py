@@ -1,0 +1,185 @@
+"""The stages every workflow is made of — simulate, train (pretrain, fine-tune, scratch),
+evaluate — each cached by content hash (lidarcap.stages). The pipeline and the studies
+are compositions of these three calls. This is the one module that knows every stage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from lidarcap.config import to_dict
+from lidarcap.errors import InputError
+from lidarcap.stages import StageCache, content_hash
+
+
+@dataclasses.dataclass(frozen=True)
+class Dataset:
+    """Split files of one domain; `key` identifies their content for the cache."""
+
+    name: str
+    train: tuple[str, ...]
+    test: tuple[str, ...]
+    key: str
+    folder: str | None = None
+
+
+def file_key(paths: list[str | Path]) -> str:
+    """Identity of user-supplied data files: path, size and modification time."""
+    items = []
+    for p in paths:
+        p = Path(p)
+        if not p.is_file():
+            raise InputError(f"{p}: data file not found")
+        st = p.stat()
+        items.append([str(p.resolve()), st.st_size, int(st.st_mtime)])
+    return content_hash(items)
+
+
+class Runner:
+    def __init__(self, root: str | Path, progress: bool = True, log=print):
+        self.cache = StageCache(Path(root) / "stages")
+        self.progress = progress
+        self.log = log
+        self.timings: dict[str, float] = {}
+
+    def _run(self, stage: str, key: str, fn) -> dict:
+        result = self.cache.run(stage, key, fn, log=self.log)
+        self.timings[f"{stage}-{key}"] = float(result.get("seconds", 0.0))
+        return result
+
+    # ------------------------------------------------------------------ simulate
+    def simulate(self, name: str, config: str | Path, overrides: dict[str, Any] | None = None) -> Dataset:
+        from simulate.dataset import generate, input_digest, load_simulate_config
+
+        cfg = load_simulate_config(config, overrides)
+        key = input_digest(cfg)[:12]
+
+        def stage(work: Path) -> dict:
+            summary = generate(cfg, work / "data", resume=True, progress=self.progress)
+            files = {s: str(work / "data" / f"lidarcap_{s}.hdf5") for s in ("train", "test")}
+            return {"summary": summary, "files": {s: f for s, f in files.items() if Path(f).is_file()},
+                    "folder": str(work / "data"), "sensor": cfg.sensor}
+
+        res = self._run(f"simulate-{name}", key, stage)
+        files = res["files"]
+        return Dataset(name=name, train=tuple(filter(None, [files.get("train")])),
+                       test=tuple(filter(None, [files.get("test")])), key=key, folder=res["folder"])
+
+    @staticmethod
+    def real(name: str, train: list[str], test: list[str]) -> Dataset:
+        return Dataset(name=name, train=tuple(map(str, train)), test=tuple(map(str, test)),
+                       key=file_key(list(train) + list(test)))
+
+    # ------------------------------------------------------------------ train
+    def train(self, name: str, config: str | Path, data: Dataset, *, overrides: dict[str, Any] | None = None,
+              init: dict | None = None, freeze: bool = False, fraction: float = 1.0) -> dict:
+        """Train on `data.train`; `init` is another train result to start from.
+
+        No validation split is passed: the test split must not pick the checkpoint, so
+        best.pt is the best training loss, as in the official release (best-train-loss).
+        """
+        from train.config import load_train_config
+        from train.loop import train
+
+        if not data.train:
+            raise InputError(f"dataset '{data.name}' has no training split")
+        cfg = load_train_config(config, overrides)
+        cfg = dataclasses.replace(cfg, progress=self.progress, data=dataclasses.replace(
+            cfg.data, train=[Path(p) for p in data.train], val=[], fraction=fraction))
+        described = to_dict(cfg)
+        for k in ("checkpoint_dir", "progress"):
+            described.pop(k)
+        described["data"].pop("train")
+        described["data"].pop("val")
+        key = content_hash({"config": described, "data": data.key, "init": init and init["key"],
+                            "freeze": freeze})
+
+        def stage(work: Path) -> dict:
+            run_cfg = dataclasses.replace(cfg, checkpoint_dir=work)
+            # A re-run after an interruption finds the scratch folder and continues it.
+            result = train(run_cfg, resume=(work / "last.pt").is_file(),
+                           init_from=init["checkpoint"] if init else None, freeze=freeze)
+            best = work / "best.pt"
+            return {"checkpoint": str(best if best.is_file() else work / "last.pt"), "history": result.history,
+                    "best": result.best, "epochs": result.epochs_done}
+
+        res = self._run(f"train-{name}", key, stage)
+        res["key"] = key
+        res["name"] = name
+        return res
+
+    # ------------------------------------------------------------------ evaluate
+    def evaluate(self, name: str, trained: dict, data: Dataset, normalize: str | None = None) -> dict:
+        from train.evaluate import evaluate_checkpoint
+
+        if not data.test:
+            raise InputError(f"dataset '{data.name}' has no test split")
+        key = content_hash({"model": trained["key"], "data": data.key, "normalize": normalize})
+
+        def stage(work: Path) -> dict:
+            rep = evaluate_checkpoint(trained["checkpoint"], list(data.test), work, normalize=normalize,
+                                      progress=self.progress)
+            return {"official": rep.metrics["official"], "unpadded": rep.metrics["unpadded"],
+                    "predictions": str(work / "predictions.npz"), "folder": str(work)}
+
+        res = self._run(f"eval-{name}", key, stage)
+        res["name"] = name
+        return res
+
+
+def mean_pose(paths: tuple[str, ...]) -> np.ndarray:
+    """The chordal mean of each joint's rotation over the real frames of split files (72,)."""
+    from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+    poses = []
+    for p in paths:
+        with h5py.File(p, "r") as h5:
+            keep = ~h5["is_pad"][()] if "is_pad" in h5 else np.ones(len(h5["pose"]), bool)
+            poses.append(h5["pose"][()][keep])
+    R = axis_angle_to_matrix(np.concatenate(poses).reshape(-1, 24, 3)).mean(axis=0)
+    U, _, Vt = np.linalg.svd(R)
+    fix = np.sign(np.linalg.det(U @ Vt))[:, None]
+    return matrix_to_axis_angle(U @ (Vt * np.concatenate([np.ones((24, 2)), fix], axis=1)[..., None])).reshape(72)
+
+
+def baseline_evaluation(name: str, pose: np.ndarray, data: Dataset, body) -> dict:
+    """Score one constant pose on a test split with the official protocol (unpadded frames)."""
+    from train.metrics import evaluate_poses
+
+    gt, dist = [], []
+    for p in data.test:
+        with h5py.File(p, "r") as h5:
+            keep = ~h5["is_pad"][()] if "is_pad" in h5 else np.ones(len(h5["pose"]), bool)
+            gt.append(h5["pose"][()][keep])
+            dist.append(h5["distance"][()][keep] if "distance" in h5 else np.full(keep.sum(), np.nan))
+    gt = np.concatenate(gt)
+    d = np.concatenate(dist)
+    m = evaluate_poses(np.broadcast_to(pose, gt.shape), gt, body, distances=d if np.isfinite(d).all() else None)
+    return {"name": name, "official": m, "unpadded": m}
+
+
+def points_and_distance(paths: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Raw points per frame and distance of the real (not padded) frames of split files."""
+    counts, dist = [], []
+    for p in paths:
+        with h5py.File(p, "r") as h5:
+            keep = ~h5["is_pad"][()] if "is_pad" in h5 else np.ones(len(h5["pose"]), bool)
+            if "raw_points_offsets" in h5:
+                n = np.diff(h5["raw_points_offsets"][()])
+            else:
+                n = h5["points_num"][()]
+            counts.append(n[keep])
+            dist.append(h5["distance"][()][keep] if "distance" in h5 else np.full(keep.sum(), np.nan))
+    return np.concatenate(counts), np.concatenate(dist)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    from lidarcap.atomic import write_text
+
+    write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")

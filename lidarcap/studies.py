@@ -1,0 +1,199 @@
+"""`lidarcap study ...`: the paper-style studies, each a composition of cached stages.
+
+- sensors: train on sensor A, test on sensor B over a list of presets (MPJPE matrix, heatmap);
+- distance: points and error against distance (the paper's distance figure);
+- fraction: scratch against pretrain + fine-tune at several label fractions (a curve);
+- ablation: model/loss variants by config overrides (the paper's Tables 2–3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lidarcap.atomic import write_text
+from lidarcap.config import ConfigError, load_config, rng
+from lidarcap.pipeline import DomainConfig, _domain
+from lidarcap.runner import Runner, points_and_distance, write_json
+
+
+@dataclasses.dataclass
+class SensorStudyConfig:
+    name: str = "sensors"
+    out: Path = Path("runs/study-sensors")
+    simulate: Path = Path("configs/simulate/quick.yaml")   # everything but the sensor
+    sensors: list[str] = field(default_factory=lambda: ["ouster-os1-128", "velodyne-hdl-64e"])
+    train: Path = Path("configs/train/tiny.yaml")
+    train_overrides: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+
+    def validate(self) -> None:
+        if len(self.sensors) < 2 or len(set(self.sensors)) != len(self.sensors):
+            raise ConfigError("key 'sensors': expected at least two distinct sensor presets or files")
+
+
+@dataclasses.dataclass
+class DistanceStudyConfig:
+    name: str = "distance"
+    out: Path = Path("runs/study-distance")
+    data: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
+    train: Path = Path("configs/train/tiny.yaml")
+    train_overrides: dict[str, Any] = field(default_factory=dict)
+    edges: list[float] = field(default_factory=lambda: [11.0, 14.0, 17.0, 20.0, 23.0, 26.0, 29.0])
+    progress: bool = True
+
+
+@dataclasses.dataclass
+class FractionStudyConfig:
+    name: str = "fraction"
+    out: Path = Path("runs/study-fraction")
+    source: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
+    target: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
+    train: Path = Path("configs/train/tiny.yaml")
+    train_overrides: dict[str, Any] = field(default_factory=dict)
+    fractions: list[float] = field(default_factory=lambda: [0.01, 0.1, 1.0], metadata=rng(0.0, 1.0, lo_open=True))
+    freeze_encoder: bool = False
+    progress: bool = True
+
+
+@dataclasses.dataclass
+class AblationStudyConfig:
+    name: str = "ablation"
+    out: Path = Path("runs/study-ablation")
+    data: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
+    train: Path = Path("configs/train/tiny.yaml")
+    # Row label → dotted train-config overrides (e.g. {model.temporal: gru_only}).
+    variants: dict[str, dict[str, Any]] = field(default_factory=lambda: {"P++ / ST-GCN (full)": {}})
+    progress: bool = True
+
+    def validate(self) -> None:
+        if not self.variants:
+            raise ConfigError("key 'variants': expected at least one variant")
+
+
+STUDIES = {"sensors": SensorStudyConfig, "distance": DistanceStudyConfig,
+           "fraction": FractionStudyConfig, "ablation": AblationStudyConfig}
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in text).strip("-").lower() or "x"
+
+
+def run_sensors(cfg: SensorStudyConfig) -> Path:
+    from lidarcap import report
+
+    runner = Runner(cfg.out, cfg.progress)
+    data = {s: runner.simulate(f"sensor-{_slug(s)}", cfg.simulate, {"sensor": s}) for s in cfg.sensors}
+    matrix = np.full((len(cfg.sensors), len(cfg.sensors)), np.nan)
+    for i, a in enumerate(cfg.sensors):
+        model = runner.train(f"on-{_slug(a)}", cfg.train, data[a], overrides=cfg.train_overrides)
+        for j, b in enumerate(cfg.sensors):
+            ev = runner.evaluate(f"{_slug(a)}-on-{_slug(b)}", model, data[b])
+            matrix[i, j] = ev["unpadded"]["mpjpe"]
+    folder = Path(cfg.out) / "report"
+    report.heatmap(matrix, cfg.sensors, cfg.sensors, folder / "sensor_matrix.png",
+                   "MPJPE: train on row sensor, test on column sensor")
+    head = "| train \\ test | " + " | ".join(cfg.sensors) + " |"
+    lines = [f"# Sensor-pattern generalization: {cfg.name}", "", head, "|---|" + "---:|" * len(cfg.sensors)]
+    lines += [f"| {a} | " + " | ".join(f"{v:.1f}" for v in row) + " |" for a, row in zip(cfg.sensors, matrix)]
+    lines += ["", "MPJPE in mm (root-aligned, β = 0, unpadded test frames).", "", "![matrix](sensor_matrix.png)", ""]
+    write_json(folder / "sensor_matrix.json", {"sensors": cfg.sensors, "mpjpe": matrix.tolist()})
+    write_text(folder / "report.md", "\n".join(lines))
+    return folder / "report.md"
+
+
+def run_distance(cfg: DistanceStudyConfig) -> Path:
+    from lidarcap import report
+
+    runner = Runner(cfg.out, cfg.progress)
+    data = _domain(runner, "data", cfg.data)
+    model = runner.train("model", cfg.train, data, overrides=cfg.train_overrides)
+    ev = runner.evaluate("model-on-test", model, data)
+    counts, dist = points_and_distance(data.test)
+    folder = Path(cfg.out) / "report"
+    fig, ax = report.plt.subplots(figsize=(7, 4))
+    ax2 = ax.twinx()
+    mids, med, err = [], [], []
+    bins = {(b["lo"], b["hi"]): b for b in ev["unpadded"].get("bins", [])}
+    rows = ["| distance (m) | frames | median points | MPJPE (mm) | PA-MPJPE (mm) |", "|---|---:|---:|---:|---:|"]
+    for lo, hi in zip(cfg.edges[:-1], cfg.edges[1:]):
+        sel = (dist >= lo) & (dist < hi)
+        if not sel.any():
+            continue
+        b = min(bins.values(), key=lambda x: abs(x["lo"] - lo) + abs(x["hi"] - hi), default=None)
+        mids.append(0.5 * (lo + hi))
+        med.append(float(np.median(counts[sel])))
+        err.append(b["mpjpe"] if b and b["n_frames"] else np.nan)
+        rows.append(f"| {lo:g}–{hi:g} | {int(sel.sum())} | {med[-1]:.0f} | {err[-1]:.1f} | "
+                    f"{b['pa_mpjpe'] if b and b['n_frames'] else float('nan'):.1f} |")
+    ax.bar(mids, med, width=2.0, alpha=0.4, color="tab:blue", label="median points")
+    ax2.plot(mids, err, "o-", color="tab:red", label="MPJPE")
+    ax.set_xlabel("distance to the sensor (m)")
+    ax.set_ylabel("points on the person", color="tab:blue")
+    ax2.set_ylabel("MPJPE (mm)", color="tab:red")
+    ax.set_title("points and error against distance")
+    report.save(fig, folder / "distance.png")
+    write_text(folder / "report.md", "\n".join([f"# Distance analysis: {cfg.name}", ""] + rows +
+                                               ["", "![distance](distance.png)", ""]))
+    return folder / "report.md"
+
+
+def run_fraction(cfg: FractionStudyConfig) -> Path:
+    from lidarcap import report
+
+    runner = Runner(cfg.out, cfg.progress)
+    source = _domain(runner, "source", cfg.source)
+    target = _domain(runner, "target", cfg.target)
+    pre = runner.train("pretrain", cfg.train, source, overrides=cfg.train_overrides)
+    results = {"scratch": [], "pretrain + finetune": []}
+    for f in cfg.fractions:
+        ft = runner.train(f"finetune-{f:g}", cfg.train, target, overrides=cfg.train_overrides, init=pre,
+                          freeze=cfg.freeze_encoder, fraction=f)
+        sc = runner.train(f"scratch-{f:g}", cfg.train, target, overrides=cfg.train_overrides, fraction=f)
+        results["pretrain + finetune"].append(runner.evaluate(f"finetune-{f:g}", ft, target)["unpadded"]["mpjpe"])
+        results["scratch"].append(runner.evaluate(f"scratch-{f:g}", sc, target)["unpadded"]["mpjpe"])
+    folder = Path(cfg.out) / "report"
+    fig, ax = report.plt.subplots(figsize=(6, 4))
+    for name, vals in results.items():
+        ax.plot([100 * f for f in cfg.fractions], vals, "o-", label=name)
+    ax.set_xscale("log")
+    ax.set_xlabel("target labels used (%)")
+    ax.set_ylabel("MPJPE on target test (mm)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    ax.set_title("value of synthetic pretraining")
+    report.save(fig, folder / "fraction.png")
+    rows = ["| labels (%) | scratch MPJPE (mm) | pretrain + finetune MPJPE (mm) |", "|---:|---:|---:|"]
+    rows += [f"| {100 * f:g} | {a:.1f} | {b:.1f} |" for f, a, b in
+             zip(cfg.fractions, results["scratch"], results["pretrain + finetune"])]
+    write_json(folder / "fraction.json", {"fractions": cfg.fractions, **results})
+    write_text(folder / "report.md", "\n".join([f"# Label fraction: {cfg.name}", ""] + rows +
+                                               ["", "![fraction](fraction.png)", ""]))
+    return folder / "report.md"
+
+
+def run_ablation(cfg: AblationStudyConfig) -> Path:
+    from train.evaluate import markdown_table
+
+    runner = Runner(cfg.out, cfg.progress)
+    data = _domain(runner, "data", cfg.data)
+    rows = []
+    for label, overrides in cfg.variants.items():
+        model = runner.train(f"variant-{_slug(label)}", cfg.train, data, overrides=overrides)
+        rows.append((label, runner.evaluate(f"variant-{_slug(label)}", model, data)["unpadded"]))
+    folder = Path(cfg.out) / "report"
+    write_json(folder / "ablation.json", {label: m for label, m in rows})
+    write_text(folder / "report.md", f"# Ablations: {cfg.name}\n\n{markdown_table(rows)}\n")
+    return folder / "report.md"
+
+
+RUNNERS = {"sensors": run_sensors, "distance": run_distance, "fraction": run_fraction, "ablation": run_ablation}
+
+
+def run_study(kind: str, path: str | Path, overrides: dict[str, Any] | None = None) -> Path:
+    cfg = load_config(STUDIES[kind], path, overrides)
+    return RUNNERS[kind](cfg)

@@ -1,0 +1,125 @@
+"""The main job on a micro version of the demo: stages run, cache, and report; studies; export."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from lidarcap.cli import main as cli_main
+from lidarcap.pipeline import load_pipeline_config, run_pipeline
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _micro(tmp_path: Path) -> Path:
+    """Demo configs shrunk to seconds: 2+1 sequences of 16 frames, one training epoch."""
+    sims = {}
+    for name in ("demo_source", "demo_target"):
+        cfg = yaml.safe_load((ROOT / "configs/simulate" / f"{name}.yaml").read_text())
+        cfg.update(train={"sequences": 2, "frames": 16}, test={"sequences": 1, "frames": 16})
+        cfg["output"]["summary_scans"] = 0
+        sims[name] = tmp_path / f"{name}.yaml"
+        sims[name].write_text(yaml.safe_dump(cfg))
+    pipe = yaml.safe_load((ROOT / "configs/pipeline/demo.yaml").read_text())
+    pipe.update(out=str(tmp_path / "run"), progress=False,
+                source={"simulate": str(sims["demo_source"])}, target={"simulate": str(sims["demo_target"])},
+                pretrain=str(ROOT / "configs/train/tiny.yaml"), pretrain_overrides={"epochs": 1, "batch_size": 2},
+                examples=2)
+    pipe["finetune"].update(fraction=0.5, overrides={"epochs": 1, "batch_size": 2})
+    path = tmp_path / "micro.yaml"
+    path.write_text(yaml.safe_dump(pipe))
+    return path
+
+
+@pytest.fixture(scope="module")
+def micro_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("pipeline")
+    cfg_path = _micro(tmp)
+    report = run_pipeline(load_pipeline_config(cfg_path))
+    return tmp, cfg_path, report
+
+
+def test_report_has_tables_figures_and_stages(micro_run):
+    tmp, _, report = micro_run
+    text = report.read_text()
+    for row in ("Pretrained on source, tested on source", "tested on target (zero-shot)",
+                "Pretrain + fine-tune", "Scratch on target labels"):
+        assert row in text
+    assert "| Method | MPJPE (mm) | PA-MPJPE (mm) | PCK@0.5 | PCK@0.3 | Accel (mm/f²) | PVE (mm) |" in text
+    for fig in ("training_curves.png", "mpjpe_vs_distance.png", "points_vs_distance.png", "example_scans.png"):
+        assert (report.parent / fig).stat().st_size > 5000, fig
+    results = json.loads((report.parent / "results.json").read_text())
+    names = [e["name"] for e in results["evaluations"]]
+    assert names == ["pretrain-on-source", "pretrain-on-target", "finetune-on-target", "scratch-on-target"]
+    for ev in results["evaluations"]:
+        m = ev["unpadded"]
+        assert 0 < m["pa_mpjpe"] <= m["mpjpe"] + 1e-9 and 0 <= m["pck_0.3"] <= m["pck_0.5"] <= 1
+    stages = sorted(p.name.rsplit("-", 1)[0] for p in (tmp / "run" / "stages").iterdir())
+    assert stages == ["eval-finetune-on-target", "eval-pretrain-on-source", "eval-pretrain-on-target",
+                      "eval-scratch-on-target", "simulate-source", "simulate-target",
+                      "train-finetune", "train-pretrain", "train-scratch"]
+
+
+def test_finetune_starts_from_pretrained_weights(micro_run):
+    import torch
+
+    tmp, _, _ = micro_run
+    results = json.loads((tmp / "run/report/results.json").read_text())
+    ckpt = {r["name"]: r["checkpoint"] for r in results["runs"]}
+    ft = torch.load(ckpt["finetune"], weights_only=False)
+    sc = torch.load(ckpt["scratch"], weights_only=False)
+    assert ft["init_from"] == ckpt["pretrain"] and sc["init_from"] is None
+    # Same seed and data for both: any difference comes from the fine-tune's starting weights.
+    assert any(not torch.equal(ft["model"][k], sc["model"][k]) for k in ft["model"])
+
+
+def test_rerun_skips_finished_stages_and_a_change_reruns_downstream(micro_run, capsys):
+    tmp, cfg_path, _ = micro_run
+    before = {p.name: p.stat().st_mtime for p in (tmp / "run/stages").iterdir()}
+    assert cli_main(["run", "--config", str(cfg_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("cached") == 9 and "report:" in out
+    assert cli_main(["run", "--config", str(cfg_path), "--set", "finetune.fraction=1.0"]) == 0
+    out = capsys.readouterr().out
+    after = {p.name for p in (tmp / "run/stages").iterdir()}
+    new = sorted(n.rsplit("-", 1)[0] for n in after - set(before))
+    # Only the target-side training and its evaluations depend on the label fraction.
+    assert new == ["eval-finetune-on-target", "eval-scratch-on-target", "train-finetune", "train-scratch"]
+
+
+def test_export_ply_and_bad_config(micro_run, tmp_path, capsys):
+    tmp, _, _ = micro_run
+    results = json.loads((tmp / "run/report/results.json").read_text())
+    ev = next(e for e in results["evaluations"] if e["name"] == "finetune-on-target")
+    data = next((tmp / "run/stages").glob("simulate-target-*")) / "data" / "lidarcap_test.hdf5"
+    assert cli_main(["export", "--data", str(data), "--predictions", ev["predictions"], "--out",
+                     str(tmp_path / "ply"), "--frames", "0:3"]) == 0
+    from motions.body import load_body_model
+    from simulate.layout import read_split
+
+    body = load_body_model("free")
+    arr = read_split(data)
+    mesh = trimesh.load(tmp_path / "ply" / "gt" / "000001.ply", process=False)
+    ref = body.forward(arr["pose"][1], arr["shape"][1], arr["trans"][1]).vertices[0]
+    np.testing.assert_allclose(mesh.vertices, ref, atol=1e-5)
+    np.testing.assert_array_equal(mesh.faces, body.faces)
+    pts = trimesh.load(tmp_path / "ply" / "scan" / "000001.ply")
+    assert len(pts.vertices) == int(arr["points_num"][1])
+    assert (tmp_path / "ply" / "pred" / "000002.ply").is_file()
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nsource: {simulate: a.yaml, train: [b.hdf5]}\n")
+    assert cli_main(["run", "--config", str(bad)]) == 2
+    assert "expected either 'simulate'" in capsys.readouterr().err
+
+
+def test_export_rerun_recording(micro_run, tmp_path):
+    pytest.importorskip("rerun")
+    tmp, _, _ = micro_run
+    data = next((tmp / "run/stages").glob("simulate-target-*")) / "data" / "lidarcap_test.hdf5"
+    assert cli_main(["export", "--data", str(data), "--out", str(tmp_path / "ply"), "--frames", "0:2",
+                     "--rerun", str(tmp_path / "scan.rrd")]) == 0
+    assert (tmp_path / "scan.rrd").stat().st_size > 10000
