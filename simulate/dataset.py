@@ -419,7 +419,7 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     offsets = np.full(n, 0.0 if cfg.label_time == "start" else 0.5 * period)
     empty = np.zeros(0)
     crops = [{"points": np.zeros((0, 3)), "ring": empty, "time": empty, "intensity": empty, "label": empty}] * n
-    block = 64
+    block = 8   # frames per skinning batch: small enough that a frame's strided slice stays cache- and TLB-friendly
     for b0 in range(0, len(seen), block):
         verts = body.vertices(slice(2 * b0, 2 * (b0 + block)))
         o_verts = [o.vertices(slice(2 * b0, 2 * (b0 + block))) for o in others]

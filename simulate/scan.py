@@ -228,7 +228,7 @@ class Scanner:
         for i, v in zip(self.dynamic, extra_vertices):
             v = _check_vertices(v, f"extra_meshes[{i}]", keyframes=True)
             nv = self.extras[i][0].shape[1]
-            v = v[None] if v.ndim == 2 else v
+            v = np.ascontiguousarray(v[None] if v.ndim == 2 else v)
             if v.shape[1] != nv or len(v) not in (1, len(key_times)):
                 raise InputError(f"extra_meshes[{i}]: expected ({nv},3) or ({len(key_times)},{nv},3) "
                                  f"vertices, got {v.shape}")
@@ -305,8 +305,9 @@ class Scanner:
 
 def _keyframes(vertices: Any, times: Any, nv: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     v = _check_vertices(vertices, "vertices", keyframes=True, finite=False)
-    if v.ndim == 2:
-        v = v[None]
+    # One gather up front: a frame's keyframes sliced from a vertex-major skinning batch
+    # are strided, and every pass over them (box, deltas, refit) would pay for it.
+    v = np.ascontiguousarray(v[None] if v.ndim == 2 else v)
     if nv is not None and v.shape[1] != nv:
         raise InputError(f"vertices: expected {nv} vertices per frame, got {v.shape[1]}")
     if len(v) == 1:
