@@ -231,9 +231,10 @@ class Scene:
         self._u = self._packets.view(np.uint32).reshape(have, _ROWS, _LANES)
         self._f[:] = 0.0
         self._u[:, _MASK] = INVALID_ID
-        # Row-major staging of org_x..dir_z (7 ray fields, tnear included) per ray.
-        self._stage = np.zeros((have * _LANES, _DIR + 3), np.float32)
-        self._stage_tnear = 0.0
+        # Row-major staging of org_x..tfar (9 ray fields, tnear, time and tfar included) per
+        # ray, so one strided copy fills every per-call field of the packets.
+        self._stage = np.zeros((have * _LANES, _TFAR + 1), np.float32)
+        self._stage_span = (0.0, 0.0)
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray, tnear: float = 0.0,
                   tfar: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -251,13 +252,13 @@ class Scene:
         stage = self._stage
         stage[:n, _ORG:_ORG + 3] = origins
         stage[:n, _DIR:_DIR + 3] = dirs
-        if tnear != self._stage_tnear:
-            stage[:, _TNEAR] = self._stage_tnear = tnear
+        if (tnear, tfar) != self._stage_span:
+            stage[:, _TNEAR], stage[:, _TFAR] = self._stage_span = (tnear, tfar)
         f, u = self._f[:npk], self._u[:npk]
-        # Ray i sits in packet i // 16, lane i % 16; one strided copy fills org, tnear and dir.
-        # Lanes past n keep stale values: the last packet's valid mask skips them.
-        f[:, :_DIR + 3] = stage[:npk * _LANES].reshape(npk, _LANES, _DIR + 3).transpose(0, 2, 1)
-        f[:, _TFAR] = tfar
+        # Ray i sits in packet i // 16, lane i % 16; one strided copy fills org..tfar
+        # (Embree overwrites tfar on a hit). Lanes past n keep stale values: the last
+        # packet's valid mask skips them.
+        f[:, :_TFAR + 1] = stage[:npk * _LANES].reshape(npk, _LANES, _TFAR + 1).transpose(0, 2, 1)
         fn, scene, base = self._lib.rtcIntersect16, self.handle, self._packets_addr
         full = self._valid_ptrs[_LANES]
         for k in range(npk - 1):
@@ -265,7 +266,7 @@ class Scene:
         fn(self._valid_ptrs[n - (npk - 1) * _LANES], scene, base + (npk - 1) * _PACKET_BYTES, None)
         # Embree writes tfar and the hit fields only on a hit, so a miss keeps tfar
         # as set and stale ids. These copies survive the next call reusing the buffer.
-        t = f[:, _TFAR].flatten()[:n]
+        t = f[:, _TFAR].reshape(-1)[:n]
         ids = u[:, _PRIM:_GEOM + 1].transpose(1, 0, 2).reshape(2, -1)[:, :n]
         miss = t >= np.float32(tfar)
         t[miss] = np.inf
