@@ -43,7 +43,6 @@ class DistanceStudyConfig:
     data: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
     train: Path = Path("configs/train/tiny.yaml")
     train_overrides: dict[str, Any] = field(default_factory=dict)
-    edges: list[float] = field(default_factory=lambda: [11.0, 14.0, 17.0, 20.0, 23.0, 26.0, 29.0])
     progress: bool = True
 
 
@@ -118,19 +117,18 @@ def run_distance(cfg: DistanceStudyConfig) -> Path:
     fig, ax = report.plt.subplots(figsize=(7, 4))
     ax2 = ax.twinx()
     mids, med, err = [], [], []
-    bins = {(b["lo"], b["hi"]): b for b in ev["unpadded"].get("bins", [])}
     rows = ["| distance (m) | frames | median points | MPJPE (mm) | PA-MPJPE (mm) |", "|---|---:|---:|---:|---:|"]
-    for lo, hi in zip(cfg.edges[:-1], cfg.edges[1:]):
-        sel = (dist >= lo) & (dist < hi)
-        if not sel.any():
+    # The evaluation's own bins (the paper's 3 m bins, open at both ends).
+    for b in ev["unpadded"].get("bins", []):
+        hi = np.inf if b["hi"] is None else b["hi"]
+        sel = (dist >= b["lo"]) & (dist < hi)
+        if not sel.any() or not b["n_frames"]:
             continue
-        b = min(bins.values(), key=lambda x: abs(x["lo"] - lo) + abs(x["hi"] - hi), default=None)
-        mids.append(0.5 * (lo + hi))
+        mids.append(float(np.median(dist[sel])))
         med.append(float(np.median(counts[sel])))
-        err.append(b["mpjpe"] if b and b["n_frames"] else np.nan)
-        rows.append(f"| {lo:g}–{hi:g} | {int(sel.sum())} | {med[-1]:.0f} | {err[-1]:.1f} | "
-                    f"{b['pa_mpjpe'] if b and b['n_frames'] else float('nan'):.1f} |")
-    ax.bar(mids, med, width=2.0, alpha=0.4, color="tab:blue", label="median points")
+        err.append(b["mpjpe"])
+        rows.append(f"| {b['label']} | {int(sel.sum())} | {med[-1]:.0f} | {b['mpjpe']:.1f} | {b['pa_mpjpe']:.1f} |")
+    ax.bar(mids, med, width=1.5, alpha=0.4, color="tab:blue", label="median points")
     ax2.plot(mids, err, "o-", color="tab:red", label="MPJPE")
     ax.set_xlabel("distance to the sensor (m)")
     ax.set_ylabel("points on the person", color="tab:blue")

@@ -1,0 +1,11 @@
+# Value of synthetic data: scratch against pretrain + fine-tune at 1, 10 and 100 % of the
+# target labels. Point `target` at real split files (e.g. from `lidarcap data prepare
+# lidarhuman26m`) to run it on LiDARHuman26M: target: {train: [...], test: [...]}.
+#   lidarcap study fraction --config configs/study/fraction.yaml
+name: fraction
+out: runs/study-fraction
+source: {simulate: configs/simulate/demo_source.yaml}
+target: {simulate: configs/simulate/demo_target.yaml}
+train: configs/train/tiny.yaml
+train_overrides: {epochs: 25, data.fraction_unit: window}
+fractions: [0.01, 0.1, 1.0]
