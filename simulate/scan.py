@@ -228,7 +228,7 @@ class Scanner:
         for i, v in zip(self.dynamic, extra_vertices):
             v = _check_vertices(v, f"extra_meshes[{i}]", keyframes=True)
             nv = self.extras[i][0].shape[1]
-            v = np.ascontiguousarray(v[None] if v.ndim == 2 else v)
+            v = _contiguous(v)
             if v.shape[1] != nv or len(v) not in (1, len(key_times)):
                 raise InputError(f"extra_meshes[{i}]: expected ({nv},3) or ({len(key_times)},{nv},3) "
                                  f"vertices, got {v.shape}")
@@ -304,10 +304,7 @@ class Scanner:
 
 
 def _keyframes(vertices: Any, times: Any, nv: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    v = _check_vertices(vertices, "vertices", keyframes=True, finite=False)
-    # One gather up front: a frame's keyframes sliced from a vertex-major skinning batch
-    # are strided, and every pass over them (box, deltas, refit) would pay for it.
-    v = np.ascontiguousarray(v[None] if v.ndim == 2 else v)
+    v = _contiguous(_check_vertices(vertices, "vertices", keyframes=True, finite=False))
     if nv is not None and v.shape[1] != nv:
         raise InputError(f"vertices: expected {nv} vertices per frame, got {v.shape[1]}")
     if len(v) == 1:
@@ -315,6 +312,20 @@ def _keyframes(vertices: Any, times: Any, nv: int | None = None) -> tuple[np.nda
     if times is None:
         raise InputError(f"times: {len(v)} keyframes of vertices need their times (K,) in seconds")
     return v, _check_times(times, len(v))
+
+
+def _contiguous(v: np.ndarray) -> np.ndarray:
+    """Keyframes (K,V,3) in one C-contiguous block. A frame's keyframes sliced from a
+    vertex-major skinning batch are strided, and every later pass over them (box,
+    deltas, refit) would pay for it; copying whole xyz triples as 12-byte items is
+    ~3x faster than numpy's copy with an inner loop of 3."""
+    v = v[None] if v.ndim == 2 else v
+    if v.flags.c_contiguous:
+        return v
+    if v.strides[-1] != v.itemsize:
+        return np.ascontiguousarray(v)
+    triples = v.view(np.dtype((np.void, 3 * v.itemsize)))[..., 0]
+    return np.ascontiguousarray(triples).view(v.dtype).reshape(v.shape)
 
 
 def _check_times(times: Any, k: int) -> np.ndarray:

@@ -201,6 +201,23 @@ def test_rolling_shutter_moving_wall(speed):
     assert np.allclose(static.points[:, 0], 10.0, atol=1e-6)
 
 
+def test_rolling_shutter_float32_keyframes_sliced_from_a_batch():
+    """Keyframes as the dataset hands them over: float32, a frame's two columns of a
+    vertex-major (V, T, 3) skinning batch. The wall is still seen where it was."""
+    s = load_sensor("ouster-os1-64")
+    v = np.array([[10.0, -40, -5], [10.0, 40, -5], [10.0, 40, 5], [10.0, -40, 5]])
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    T, speed = s.frame_period, 3.0
+    batch = np.stack([v - [1.0, 0, 0], v, v + [speed * T, 0, 0], v + [5.0, 0, 0]], axis=1).astype(np.float32)
+    keys = batch[:, 1:3].transpose(1, 0, 2)
+    assert not keys.flags.c_contiguous
+    scan = scan_mesh(s, keys, f, times=[0.0, T], motion_tolerance_m=1e-4)
+    assert len(scan) > 1000
+    assert np.allclose(scan.points[:, 0], 10.0 + speed * scan.time, atol=2e-4)
+    same = scan_mesh(s, np.ascontiguousarray(keys), f, times=[0.0, T], motion_tolerance_m=1e-4)
+    assert np.array_equal(scan.points, same.points)
+
+
 def test_rolling_shutter_lateral_motion_of_a_box():
     s = load_sensor("velodyne-hdl-64e")
     box = trimesh.creation.box(bounds=[[8.0, -0.3, -1.5], [8.4, 0.3, 0.2]])
