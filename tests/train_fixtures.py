@@ -76,33 +76,66 @@ def scan_frames(body: BodyModel, pose: np.ndarray, trans: np.ndarray, rs: np.ran
     return np.stack(clouds), np.array(counts, dtype=float)
 
 
+def library_motion(body: BodyModel, rs: np.random.Generator, n: int, kinds: tuple[str, ...],
+                   facing_deg: float, fps: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """A built-in library clip of a random kind and style, n frames, in the LiDAR frame:
+    (pose (n, 72), trans (n, 3)) with the ground at z = 0 and the start at the origin.
+    The body starts facing azimuth `facing_deg` (0 = +x)."""
+    from motions.library import make_clip
+
+    kind = str(rs.choice(kinds))
+    # Library heading h turns SMPL's front (+Z) about +Y; in the z-up frame that front
+    # points at azimuth h − 90°.
+    clip = make_clip(kind, seconds=n / fps, fps=fps, seed=int(rs.integers(1 << 30)), body=body,
+                     heading=float(facing_deg + 90.0), speed=float(rs.uniform(0.8, 1.2)))
+    pose, trans = clip.pose[:n].copy(), clip.trans[:n]
+    if len(pose) < n:   # a CMU recording shorter than asked: hold its last frame
+        idx = np.minimum(np.arange(n), len(pose) - 1)
+        pose, trans = pose[idx], trans[idx]
+    # Turn the whole body (about the SMPL origin) into the z-up frame: the root rotates,
+    # and trans moves so that the pelvis, the root's pivot, lands where the turn takes it.
+    j0 = body.rest_joints()[0]
+    pose[:, :3] = matrix_to_axis_angle(SMPL_TO_LIDAR @ axis_angle_to_matrix(pose[:, :3]))
+    trans = (trans + j0) @ SMPL_TO_LIDAR.T - j0
+    trans[:, :2] -= trans[0, :2]
+    return pose, trans
+
+
 def write_synthetic_split(path: Path, body: BodyModel, n_seq: int, seed: int,
                           frames: tuple[int, int] = (40, 70), amplitude: float = 0.5,
-                          first_seq_id: int = 0) -> Path:
-    """A split of `n_seq` sequences, each padded to whole windows by repeating its last frame."""
+                          first_seq_id: int = 0, kinds: tuple[str, ...] | None = None,
+                          facing_spread_deg: float = 180.0) -> Path:
+    """A split of `n_seq` sequences, each padded to whole windows by repeating its last frame.
+
+    Motions are random smooth poses, or with `kinds` clips of the built-in motion library
+    that start facing the sensor ± `facing_spread_deg` (180: any heading).
+    """
     rs = np.random.default_rng(seed)
     parts: dict[str, list[np.ndarray]] = {}
     for k in range(n_seq):
         n = int(rs.integers(frames[0], frames[1] + 1))
-        pose = smooth_poses(rs, n, amplitude)
         dist = rs.uniform(12.0, 28.0)
         az = rs.uniform(-np.pi, np.pi)
-        walk = np.linspace(0.0, rs.uniform(-1.5, 1.5), n)
-        trans = np.stack([(dist + walk) * np.cos(az), (dist + walk) * np.sin(az), np.full(n, -4.0)], axis=1)
+        base = np.array([dist * np.cos(az), dist * np.sin(az), -4.0])
+        if kinds:
+            towards_sensor = np.degrees(az) + 180.0
+            facing = towards_sensor + rs.uniform(-facing_spread_deg, facing_spread_deg)
+            pose, trans = library_motion(body, rs, n, kinds, facing)
+            trans = trans + base
+        else:
+            pose = smooth_poses(rs, n, amplitude)
+            walk = np.linspace(0.0, rs.uniform(-1.5, 1.5), n)[:, None] * np.array([np.cos(az), np.sin(az), 0.0])
+            trans = base + walk
         clouds, counts = scan_frames(body, pose, trans, rs)
         joints = posed(body, pose)[1]   # β = 0, no trans, as the official dump
         idx = pad_to_windows(n, SEQ_LEN)
         seq = dict(pose=pose, shape=np.zeros((n, 10)), trans=trans, point_clouds=clouds,
                    points_num=counts, full_joints=joints, seq_id=np.full(n, first_seq_id + k),
-                   frame_id=np.arange(n), distance=np.linalg.norm(trans[:, :2], axis=1))
+                   frame_id=np.arange(n), distance=np.linalg.norm((trans + joints[:, 0])[:, :2], axis=1))
         for key, arr in seq.items():
             parts.setdefault(key, []).append(arr[idx])
         parts.setdefault("is_pad", []).append(np.arange(len(idx)) >= n)
     return write_split(path, {k: np.concatenate(v) for k, v in parts.items()})
-
-
-def rotz(angle: float) -> np.ndarray:
-    return axis_angle_to_matrix(np.array([0.0, 0.0, angle]))
 
 
 def tiny_model_config():

@@ -125,9 +125,10 @@ def _set_rng_state(state: dict[str, Any]) -> None:
 
 def build_model(cfg: TrainConfig) -> nn.Module:
     from motions.body import load_body_model
+    from train.body_layer import SkeletonJoints
     from train.model import LiDARCap
 
-    return LiDARCap(cfg.model, load_body_model(cfg.body).torch_module())
+    return LiDARCap(cfg.model, SkeletonJoints(load_body_model(cfg.body)))
 
 
 def compute_loss(cfg: TrainConfig, out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]):
@@ -334,8 +335,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
           loss_fn: LossFn = compute_loss, dist: DistInfo | None = None) -> TrainResult:
     """Train (or fine-tune from `init_from`) according to `cfg`.
 
-    Under torchrun the process group must be initialised by the caller (see
-    `run_distributed`), or `dist` left None to use the environment.
+    Under torchrun, initialise the process group first (`with distributed(...)`);
+    `dist` defaults to the environment's ranks then, else to one process.
     """
     if dist is None:
         dist = dist_from_env() if torch.distributed.is_initialized() else DistInfo()
@@ -350,6 +351,15 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
         tune_glibc_malloc()
     out_dir = Path(cfg.checkpoint_dir)
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
+
+    source = None
+    if init_from is not None:
+        source = load_checkpoint(init_from)
+        src_cfg = config_from_checkpoint(source, str(init_from))
+        if to_dict(src_cfg.model) != to_dict(cfg.model) or src_cfg.body != cfg.body:
+            if dist.main:
+                print(f"lidarcap finetune: using the model and body settings of {init_from}", file=sys.stderr)
+            cfg = dataclasses.replace(cfg, model=src_cfg.model, body=src_cfg.body)
 
     start = None
     if resume and last_path.is_file():
@@ -366,15 +376,6 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
     if start is not None and bool(start["frozen"]) != freeze:
         raise InputError(f"{last_path}: the run was started {'with' if start['frozen'] else 'without'} "
                          f"--freeze-encoder; resume it the same way")
-
-    source = None
-    if init_from is not None:
-        source = load_checkpoint(init_from)
-        src_cfg = config_from_checkpoint(source, str(init_from))
-        if to_dict(src_cfg.model) != to_dict(cfg.model) or src_cfg.body != cfg.body:
-            if dist.main:
-                print(f"lidarcap finetune: using the model and body settings of {init_from}", file=sys.stderr)
-            cfg = dataclasses.replace(cfg, model=src_cfg.model, body=src_cfg.body)
 
     seed_everything(cfg.seed)
     model = model_factory(cfg)
