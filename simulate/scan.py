@@ -281,7 +281,10 @@ class Scanner:
             if len(on) == 0:
                 continue
             f = faces[gid]
-            bb = bins[hit[on]] if len(mids) > 1 else np.zeros(len(on), np.int64)
+            if len(mids) == 1:      # the usual case: the whole frame cast at one time
+                tri[on] = keys.at(*keys.segment(mids[0]), index=f[p[on]])
+                continue
+            bb = bins[hit[on]]
             for b in np.unique(bb):
                 sel = on[bb == b]
                 tri[sel] = keys.at(*keys.segment(mids[b]), index=f[p[sel]])
