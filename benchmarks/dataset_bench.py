@@ -5,8 +5,8 @@ Figures, all measured in this run:
   clip at the firing windows, batched skinning, BVH refit, culled cast, noise, crop,
   labels, 512-point fix), with a breakdown by stage; the motion clip is made once
   beforehand and read from a file, so clip synthesis is not counted;
-- generate: frames/s of a whole `generate` run with 2 worker processes (process start,
-  chunk files, HDF5, release layout and summary included);
+- generate: frames/s of a whole `generate` run with 1 and with 2 worker processes
+  (process start, chunk files, HDF5, release layout and summary included);
 - baseline: the same frames done plainly: `body.forward` at sweep start and end,
   every ray of the frame cast (`cull=False`), same noise and crop.
 The last line is `frames_per_s=<x> speedup_vs_plain=<y>` (x: the sequence figure).
@@ -152,8 +152,11 @@ def main() -> None:
         cfg = _config(clip, seqs, frames)
         seq = bench_sequence(cfg, repeat)
         print("sequence:", json.dumps(seq))
+        # The 2-core figure: one worker process per core, as a dataset run uses them. Worker
+        # start-up (imports, the body model) costs seconds, too much for a quick run's frames.
         if not args.quick:
-            print("generate:", json.dumps(bench_generate(cfg, workers=2)))
+            for workers in (1, 2):
+                print("generate:", json.dumps(bench_generate(cfg, workers=workers)))
         base = bench_plain(cfg, plain)
         print("plain:", json.dumps(base))
     print(f"frames_per_s={seq['frames_per_s']:.1f} speedup_vs_plain={seq['frames_per_s'] / base['frames_per_s']:.2f}")
