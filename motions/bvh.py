@@ -8,11 +8,14 @@ its parent's global transform times [R | OFFSET + position channels].
 
 Retargeting matches global rotations (body_and_motions.md §3.2): with G_b the global
 rotation of BVH bone b, and A_b the minimal rotation taking that bone's rest
-direction onto the target body's rest direction (only for the joints listed in the
-map's `align`, A_b = I otherwise), the SMPL joint j mapped to b gets the global
-rotation Q_j = G_b·A_bᵀ and the local rotation R_j = Q_parent(j)ᵀ·Q_j. Intermediate
-BVH joints (LHipJoint, the lower neck) drop out because G is global; an unmapped
-SMPL joint follows its parent (identity local rotation).
+direction onto the target body's rest direction (for the joints listed in the map's
+`align`), the SMPL joint j mapped to b gets the global rotation Q_j = G_b·A_bᵀ and the
+local rotation R_j = Q_parent(j)ᵀ·Q_j. Intermediate BVH joints (LHipJoint, the lower
+neck) drop out because G is global; an unmapped SMPL joint follows its parent
+(identity local rotation). Two refinements keep local rotations anatomical without
+changing any bone direction: a hinge's measured bending axis is turned onto SMPL's
+(CMU elbows bend about a tilted axis of the T-pose frame, which SMPL would read as a
+sideways elbow bend), and unaligned bones inherit their ancestor's A.
 
 Joint-map YAML schema (`configs/joint_maps/*.yaml` hold the two CMU releases):
 
@@ -27,6 +30,8 @@ Joint-map YAML schema (`configs/joint_maps/*.yaml` hold the two CMU releases):
     align: [left_hip, ...]     # SMPL joints whose bone direction at rest is aligned
                                # with the target's (joints whose BVH rest differs
                                # from SMPL's T-pose, e.g. abducted thighs, A-pose arms)
+    hinges: [left_elbow, ...]  # knees/elbows (in align, with their parents) whose bending
+                               # axis is measured from the data and turned onto SMPL's
     detect: []                 # optional: extra BVH names that must exist for
                                # auto-detection (the mapped names always must)
 
@@ -43,6 +48,7 @@ import numpy as np
 
 from lidarcap.config import ConfigError, choice, load_config, rng
 from lidarcap.errors import InputError
+from motions.ik import frame_from, minimal_rotation
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from motions.smpl_file import SMPL_JOINT_NAMES, SMPL_PARENTS
 
@@ -280,6 +286,7 @@ class JointMap:
     up: str = dataclasses.field(default="y", metadata=choice("y", "z"))
     skip_frames: int = dataclasses.field(default=0, metadata=rng(0, None))
     align: tuple[str, ...] = ()
+    hinges: tuple[str, ...] = ()
     detect: tuple[str, ...] = ()
 
     def validate(self) -> None:
@@ -295,6 +302,11 @@ class JointMap:
             kids = _smpl_children(SMPL_JOINT_NAMES.index(j))
             if len(kids) != 1 or SMPL_JOINT_NAMES[kids[0]] not in self.joints:
                 raise ConfigError(f"key 'align': '{j}' needs exactly one mapped SMPL child joint")
+        for h in self.hinges:
+            parent = SMPL_JOINT_NAMES[SMPL_PARENTS[SMPL_JOINT_NAMES.index(h)]] if h in SMPL_JOINT_NAMES else ""
+            if h not in _HINGE_AXES or h not in self.align or parent not in self.align:
+                raise ConfigError(f"key 'hinges': '{h}' must be a knee or elbow listed in 'align' with "
+                                  f"its parent joint; expected names from {list(_HINGE_AXES)}")
 
 
 def _smpl_children(j: int) -> list[int]:
@@ -304,8 +316,9 @@ def _smpl_children(j: int) -> list[int]:
 _LIMBS = ("left_hip", "right_hip", "left_knee", "right_knee",
           "left_shoulder", "right_shoulder", "left_elbow", "right_elbow")
 
+_HINGES = ("left_knee", "right_knee", "left_elbow", "right_elbow")
 CMU_MOTIONBUILDER = JointMap(
-    name="cmu_motionbuilder", units=CMU_UNITS_M, up="y", skip_frames=1, align=_LIMBS,
+    name="cmu_motionbuilder", units=CMU_UNITS_M, up="y", skip_frames=1, align=_LIMBS, hinges=_HINGES,
     joints={
         "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "LowerBack",
         "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine",
@@ -317,7 +330,7 @@ CMU_MOTIONBUILDER = JointMap(
         "left_wrist": "LeftHand", "right_wrist": "RightHand",
     })
 CMU_3DSMAX = JointMap(
-    name="cmu_3dsmax", units=CMU_UNITS_M, up="y", skip_frames=0, align=_LIMBS,
+    name="cmu_3dsmax", units=CMU_UNITS_M, up="y", skip_frames=0, align=_LIMBS, hinges=_HINGES,
     joints={
         "pelvis": "Hips", "left_hip": "LeftHip", "right_hip": "RightHip", "spine1": "lowerback",
         "left_knee": "LeftKnee", "right_knee": "RightKnee", "spine2": "Chest",
@@ -352,28 +365,17 @@ def detect_joint_map(skeleton: Skeleton, path: str = "") -> JointMap:
                      "(see configs/joint_maps/)")
 
 
-def _minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking direction a onto direction b."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s = np.linalg.norm(axis)
-    angle = np.arctan2(s, float(a @ b))
-    if s < 1e-12:
-        if a @ b > 0:
-            return np.eye(3)
-        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        return axis_angle_to_matrix(perp / np.linalg.norm(perp) * np.pi)
-    return axis_angle_to_matrix(axis / s * angle)
-
-
-def retarget(bvh: BVH, joint_map: JointMap | None = None,
-             rest_joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+def retarget(bvh: BVH, joint_map: JointMap | None = None, rest_joints: np.ndarray | None = None,
+             scale_root: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
     """SMPL pose (N, 72) and pelvis positions (N, 3, metres, Y up) of a BVH, and its fps.
 
     `rest_joints` (24, 3) are the target body's T-pose joints: aligned bones then
     reproduce the BVH's bone directions exactly on that body. Without them the ideal
-    T-pose directions (legs −Y, arms ±X) are used. `skip_frames` frames are dropped.
+    T-pose directions (legs −Y, arms ±X) are used. `scale_root` (needs rest_joints)
+    scales the root path by the ratio of the two skeletons' leg lengths (hip to ankle),
+    (pelvis height over the ankles with straight legs), so a shorter-legged body takes
+    shorter steps and its feet stay where the actor's were. `skip_frames` frames are
+    dropped.
     """
     jm = joint_map or detect_joint_map(bvh.skeleton, bvh.path)
     sk = bvh.skeleton
@@ -392,31 +394,87 @@ def retarget(bvh: BVH, joint_map: JointMap | None = None,
         G = C @ G @ C.T
         P = P @ C.T
         rest = rest @ C.T
+    bone = {name: sk.index(b) for name, b in jm.joints.items()}
+    A = _alignments(jm, G, rest, bone, rest_joints)
     N = G.shape[0]
     Q = np.empty((N, 24, 3, 3))
     for j, smpl_name in enumerate(SMPL_JOINT_NAMES):
-        bvh_name = jm.joints.get(smpl_name)
-        if bvh_name is None:
+        if smpl_name in bone:
+            Q[:, j] = G[:, bone[smpl_name]] @ A[j].T
+        else:
             Q[:, j] = Q[:, SMPL_PARENTS[j]] if j > 0 else np.eye(3)
-            continue
-        b = sk.index(bvh_name)
-        A = np.eye(3)
-        if smpl_name in jm.align:
-            child = _smpl_children(j)[0]
-            d = rest[sk.index(jm.joints[SMPL_JOINT_NAMES[child]])] - rest[b]
-            if rest_joints is not None:
-                s = np.asarray(rest_joints, float)[child] - np.asarray(rest_joints, float)[j]
-            elif smpl_name in _CANONICAL_DIRECTIONS:
-                s = np.array(_CANONICAL_DIRECTIONS[smpl_name], float)
-            else:
-                raise InputError(f"joint map '{jm.name}': aligning '{smpl_name}' needs the target "
-                                 "body's rest joints")
-            A = _minimal_rotation(d, s)
-        Q[:, j] = G[:, b] @ A.T
     R = np.empty_like(Q)
     R[:, 0] = Q[:, 0]
     for j in range(1, 24):
         R[:, j] = np.swapaxes(Q[:, SMPL_PARENTS[j]], -1, -2) @ Q[:, j]
     pose = matrix_to_axis_angle(R).reshape(N, 72)
-    pelvis = P[:, sk.index(jm.joints["pelvis"])] * jm.units
+    pelvis = P[:, bone["pelvis"]] * jm.units
+    if scale_root:
+        if rest_joints is None:
+            raise InputError("retarget: scale_root needs the target body's rest joints")
+        legs = [("pelvis", s + "_hip", s + "_knee", s + "_ankle") for s in ("left", "right")]
+        if not all(n in bone for leg in legs for n in leg):
+            raise InputError(f"joint map '{jm.name}': scaling the root needs both legs mapped (hips, knees, ankles)")
+        target = np.mean([_leg_height(np.asarray(rest_joints, float), [SMPL_JOINT_NAMES.index(n) for n in leg])
+                          for leg in legs])
+        source = np.mean([_leg_height(rest, [bone[n] for n in leg]) for leg in legs]) * jm.units
+        pelvis = pelvis * (target / source)
     return pose, pelvis, bvh.fps
+
+
+def _leg_height(points: np.ndarray, chain: list[int]) -> float:
+    """Pelvis height over the ankle with the leg straight down: hip drop, thigh, shin."""
+    pelvis, hip, knee, ankle = (points[i] for i in chain)
+    return float(abs(pelvis[1] - hip[1]) + np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee))
+
+
+# SMPL's hinge axes: flexion is a positive rotation about these (T-pose frame).
+_HINGE_AXES = {"left_knee": (1, 0, 0), "right_knee": (1, 0, 0), "left_elbow": (0, -1, 0), "right_elbow": (0, 1, 0)}
+_MIN_HINGE_DEG = 5.0  # a hinge bent less than this on average gives no reliable axis
+
+
+def _alignments(jm: JointMap, G: np.ndarray, rest: np.ndarray, bone: dict[str, int],
+                rest_joints: np.ndarray | None) -> dict[int, np.ndarray]:
+    """Per SMPL joint, the rotation A taking the BVH bone's rest frame onto the target's.
+
+    Aligned bones turn their rest direction onto the target's; for a bone above a hinge
+    in `hinges`, and the hinge's own bone, the hinge axis measured from the data (the
+    dominant axis of its local rotations) is turned onto SMPL's too, so the knee or
+    elbow bends about its own axis instead of sideways. Other mapped bones inherit the
+    alignment of their nearest mapped ancestor, which keeps their local rotations
+    anatomical (conjugated, not offset).
+    """
+    axes = {h: _hinge_axis(G, bone[SMPL_JOINT_NAMES[SMPL_PARENTS[SMPL_JOINT_NAMES.index(h)]]], bone[h])
+            for h in jm.hinges}
+    A: dict[int, np.ndarray] = {}
+    for j, smpl_name in enumerate(SMPL_JOINT_NAMES):
+        parent = SMPL_PARENTS[j]
+        if smpl_name not in jm.align:
+            A[j] = A[parent] if j > 0 else np.eye(3)
+            continue
+        child = _smpl_children(j)[0]
+        d = rest[bone[SMPL_JOINT_NAMES[child]]] - rest[bone[smpl_name]]
+        if rest_joints is not None:
+            s = np.asarray(rest_joints, float)[child] - np.asarray(rest_joints, float)[j]
+        elif smpl_name in _CANONICAL_DIRECTIONS:
+            s = np.array(_CANONICAL_DIRECTIONS[smpl_name], float)
+        else:
+            raise InputError(f"joint map '{jm.name}': aligning '{smpl_name}' needs the target "
+                             "body's rest joints")
+        hinge = next((h for h in (SMPL_JOINT_NAMES[child], smpl_name) if axes.get(h) is not None), None)
+        if hinge is None:
+            A[j] = minimal_rotation(d, s)
+        else:
+            A[j] = frame_from(s, np.array(_HINGE_AXES[hinge], float)) @ frame_from(d, axes[hinge]).T
+    return A
+
+
+def _hinge_axis(G: np.ndarray, parent_bone: int, hinge_bone: int) -> np.ndarray | None:
+    """The dominant rotation axis of a hinge's local rotations (sign: the usual bend positive)."""
+    local = np.swapaxes(G[:, parent_bone], -1, -2) @ G[:, hinge_bone]
+    r = matrix_to_axis_angle(local)
+    if np.degrees(np.sqrt(np.mean(np.sum(r * r, axis=1)))) < _MIN_HINGE_DEG:
+        return None
+    _, vecs = np.linalg.eigh(r.T @ r)
+    h = vecs[:, -1]
+    return h if np.sum(r @ h) >= 0 else -h

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 
 from lidarcap.atomic import atomic_path
 from lidarcap.errors import InputError
@@ -92,20 +93,27 @@ class MotionClip:
         """Height (T,) of the lowest vertex of `body` in each frame."""
         return np.concatenate([v[..., 1].min(axis=1) for v in posed_vertices(body, self)])
 
-    def ground(self, body, mode: str = "clip") -> "MotionClip":
+    def ground(self, body, mode: str = "clip", window: float = 1.0) -> "MotionClip":
         """Shift vertically so the body touches y = 0.
 
-        mode 'clip': one shift, the lowest vertex over the whole clip touches the ground
-        (keeps jumps and flight phases); 'frame': every frame's lowest vertex touches it
-        (for clips that never leave the ground, e.g. with a drifting floor).
+        mode 'clip': one shift, the lowest vertex over the whole clip touches the ground.
+        'contact': a slowly varying shift, the lowest vertex within ±window/2 seconds of
+        each frame touches it (a running minimum, blurred): jumps shorter than the window
+        stay in the air, while height errors that build up over longer times (a drifting
+        floor, a retarget whose legs are shorter when crouched) are taken out.
+        'frame': every frame's lowest vertex touches the ground (no flight at all).
         """
         low = self.lowest_points(body)
         if mode == "clip":
             shift = -low.min()
+        elif mode == "contact":
+            size = max(1, int(round(window * self.fps)) | 1)
+            floor = minimum_filter1d(low, size, mode="nearest")
+            shift = -gaussian_filter1d(floor, window * self.fps / 4, mode="nearest")
         elif mode == "frame":
             shift = -low
         else:
-            raise InputError(f"ground mode: expected 'clip' or 'frame', got {mode!r}")
+            raise InputError(f"ground mode: expected 'clip', 'contact' or 'frame', got {mode!r}")
         trans = self.trans.copy()
         trans[:, 1] += shift
         return self.replace(trans=trans)
@@ -163,14 +171,17 @@ def _resolve_body(body):
     return load_body_model(body)
 
 
-def load_clip(path: str | Path, fps: float | None = None, joint_map=None, body="free") -> MotionClip:
+def load_clip(path: str | Path, fps: float | None = None, joint_map=None, body="free",
+              ground: str = "contact") -> MotionClip:
     """Read a BVH, an AMASS .npz or one of our own clip .npz files.
 
     BVH and AMASS clips are retargeted/placed for `body` (a BodyModel, 'free', or a
-    model path): its rest skeleton sets the bone alignment and pelvis offset, and the
-    clip is grounded on it (mode 'clip'). `body=None` skips both (ideal T-pose
-    directions, J₀ = 0, the source's own vertical). Our own clips load as saved.
-    `fps` resamples; `joint_map` (a JointMap or a YAML path) overrides BVH detection.
+    model path): its rest skeleton sets the bone alignment, the root scale (BVH) and
+    the pelvis offset, and the clip is grounded on it (`MotionClip.ground` mode, default
+    'contact': another body's proportions put the feet a little higher or lower as the
+    pose changes). `body=None` skips all of that (ideal T-pose directions, J₀ = 0, the
+    source's own vertical). Our own clips load as saved. `fps` resamples; `joint_map`
+    (a JointMap or a YAML path) overrides BVH detection.
     """
     path = Path(path)
     if not path.is_file():
@@ -186,7 +197,7 @@ def load_clip(path: str | Path, fps: float | None = None, joint_map=None, body="
                          "HIERARCHY) or an .npz (AMASS or a saved clip)")
     if fps is not None:
         clip = clip.resample(fps)
-    return clip.ground(body) if body is not None else clip
+    return clip.ground(body, ground) if body is not None else clip
 
 
 def _load_bvh(path: Path, joint_map, body):
@@ -195,7 +206,7 @@ def _load_bvh(path: Path, joint_map, body):
         joint_map = load_joint_map(joint_map)
     bvh = read_bvh(path)
     rest = body.rest_joints() if body is not None else None
-    pose, pelvis, src_fps = retarget(bvh, joint_map, rest)
+    pose, pelvis, src_fps = retarget(bvh, joint_map, rest, scale_root=body is not None)
     trans = pelvis - (rest[0] if rest is not None else 0.0)
     return MotionClip(pose, trans, src_fps, kind=path.stem, source=str(path)), body
 

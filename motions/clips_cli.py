@@ -44,6 +44,15 @@ def _clip_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, help="frame rate (default 30 for a kind; a file keeps its own)")
     p.add_argument("--seed", type=int, default=0, help="seed of a generated clip (default 0)")
     p.add_argument("--body", default="free", help="'free' or an SMPL-format .pkl/.npz (default: free)")
+    p.add_argument("--speed", type=float, help="style of a generated clip: tempo factor (1 = natural)")
+    p.add_argument("--amplitude", type=float, help="style: size of the motion (1 = typical)")
+    p.add_argument("--handedness", choices=("right", "left"), help="style: gesturing hand (default from the seed)")
+    p.add_argument("--turning", type=float, help="style: degrees per second of turning (walking, jogging, "
+                                                  "running, turning_around)")
+    p.add_argument("--heading", type=float, help="style: initial facing in degrees about +Y")
+
+
+STYLE_FLAGS = ("speed", "amplitude", "handedness", "turning", "heading")
 
 
 def _list(args: argparse.Namespace) -> int:
@@ -62,7 +71,8 @@ def _get_clip(args: argparse.Namespace, body):
         from motions.clips import load_clip
         return load_clip(path, fps=args.fps, body=body)
     from motions.library import make_clip
-    return make_clip(args.clip, seconds=args.seconds, fps=args.fps or 30.0, seed=args.seed, body=body)
+    style = {k: getattr(args, k) for k in STYLE_FLAGS if getattr(args, k) is not None}
+    return make_clip(args.clip, seconds=args.seconds, fps=args.fps or 30.0, seed=args.seed, body=body, **style)
 
 
 def _preview(args: argparse.Namespace) -> int:

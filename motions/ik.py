@@ -21,6 +21,19 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
+def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotations (..., 3, 3) taking directions a onto directions b (batched)."""
+    a, b = np.broadcast_arrays(_unit(np.asarray(a, float)), _unit(np.asarray(b, float)))
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis, axis=-1, keepdims=True)
+    c = np.sum(a * b, axis=-1, keepdims=True)
+    # Opposite directions: any axis perpendicular to a will do.
+    helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    perp = _unit(np.cross(a, helper))
+    axis = np.where(s > 1e-9, axis / np.maximum(s, 1e-12), perp)
+    return axis_angle_to_matrix(axis * np.arctan2(s, c))
+
+
 def frame_from(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Orthonormal frames (..., 3, 3) with columns a, b⊥a, a×b (a, b need not be unit)."""
     e1 = _unit(a)

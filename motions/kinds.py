@@ -18,8 +18,8 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from motions.clips import MotionClip
-from motions.curves import bump, keyframes, periodic_window, ramp, smooth_noise, window
-from motions.ik import axis_rotation, slerp_rotations
+from motions.curves import bump, keyframes, periodic_window, ramp, smooth_noise, smoothstep, window
+from motions.ik import axis_rotation, minimal_rotation, slerp_rotations
 from motions.rig import GRAVITY, JOINTS, Foot, Rig
 
 D = np.radians
@@ -125,6 +125,25 @@ def point(G: np.ndarray, P: np.ndarray, joint: int, offset) -> np.ndarray:
     return P[:, joint] + np.einsum("tab,tb->ta", G[:, joint], offset)
 
 
+def bring_hand(R: np.ndarray, ctx: Ctx, root_pos: np.ndarray, side: str, target: np.ndarray,
+               pole: np.ndarray, weight: np.ndarray, bulge) -> None:
+    """Move a wrist from where it is to `target` along an arc bulging by `bulge` (3,) at mid-way.
+
+    IK follows the whole path (it takes over while the target is still at the hand), so
+    the hand travels round the body instead of through it as a blend of poses would.
+    """
+    j = JOINTS[side]
+    _, P = ctx.rig.fk(R, root_pos)
+    start = P[:, j["wrist"]]
+    w = np.clip(weight, 0.0, 1.0)[:, None]
+    path = start + (target - start) * w + np.asarray(bulge, float) * np.sin(np.pi * w)
+    # The elbow starts out pointing where it points now and turns towards `pole`.
+    elbow_now = P[:, j["elbow"]] - 0.5 * (P[:, j["shoulder"]] + start)
+    elbow_now /= np.linalg.norm(elbow_now, axis=1, keepdims=True)
+    poles = elbow_now * (1 - w) + np.asarray(pole, float) / np.linalg.norm(pole) * w
+    reach(R, ctx, root_pos, side, path, poles, smoothstep(3.0 * weight))
+
+
 def reach(R: np.ndarray, ctx: Ctx, root_pos: np.ndarray, side: str, target: np.ndarray,
           pole: np.ndarray, weight: np.ndarray) -> None:
     """Blend an arm from its current pose to the IK pose putting the wrist at `target`."""
@@ -133,6 +152,17 @@ def reach(R: np.ndarray, ctx: Ctx, root_pos: np.ndarray, side: str, target: np.n
     w = np.clip(weight, 0.0, 1.0)
     R[:, j["shoulder"]] = slerp_rotations(R[:, j["shoulder"]], sh, w)
     R[:, j["elbow"]] = slerp_rotations(R[:, j["elbow"]], el, w)
+
+
+def aim_hand(R: np.ndarray, ctx: Ctx, root_pos: np.ndarray, side: str, direction: np.ndarray,
+             weight: np.ndarray) -> None:
+    """Bend the wrist (least rotation) so the hand points along `direction` (T, 3), blended in."""
+    j = JOINTS[side]
+    G, _ = ctx.rig.fk(R, root_pos)
+    rest = ctx.rig.J[j["hand"]] - ctx.rig.J[j["wrist"]]
+    forearm = G[:, j["elbow"]]
+    Q = minimal_rotation(forearm @ rest, direction) @ forearm
+    R[:, j["wrist"]] = slerp_rotations(R[:, j["wrist"]], np.swapaxes(forearm, -1, -2) @ Q, np.clip(weight, 0, 1))
 
 
 def episodes(ctx: Ctx, rest, rise, hold, fall, first=(0.2, 0.6)):
@@ -283,8 +313,10 @@ def phoning(ctx: Ctx) -> MotionClip:
     R[:, 0] = rz(-D(2) * sway / 0.012)
     relax_arms(R, ctx)
     G, P = ctx.rig.fk(R, root)
-    ear = point(G, P, 15, [-0.08, -0.07, 0.06])  # wrist below and in front of the right ear
-    reach(R, ctx, root, "right", ear, np.array([-0.7, -0.6, 0.2]), act)
+    ear = point(G, P, 15, [-0.12, -0.11, 0.05])  # wrist below the right ear, beside the jaw
+    bring_hand(R, ctx, root, "right", ear, np.array([-0.6, -1.0, 0.5]), act, [-0.12, 0.0, 0.12])
+    # The hand turns up over the ear, as far as the wrist comfortably bends.
+    aim_hand(R, ctx, root, "right", np.einsum("tab,b->ta", G[:, 15], [-0.15, 1.0, -0.1]), 0.5 * act ** 3)
     # The free hand gestures while talking.
     talk = act * (0.5 + 0.5 * np.sin(2 * np.pi * ctx.u(0.3, 0.6) * t + ctx.u(0, 6)))
     R[:, L["elbow"]] = elbow_rotation("left", D(14 + 55 * ctx.amplitude * talk))
@@ -479,7 +511,10 @@ def kicking(ctx: Ctx) -> MotionClip:
     for side, j in (("left", L), ("right", R_)):
         R[:, j["shoulder"]] = arm_rotation(side, const(ctx, D(70)) - D(15) * shift, D(35) * shift)
         R[:, j["elbow"]] = elbow_rotation(side, D(14) + D(70) * shift)
-    return stand(ctx, R, root, "kicking", feet)
+    rig.solve_legs(R, root, feet)
+    # In the air the foot points along the shin (plantarflexed), not relative to the floor.
+    R[:, R_["ankle"]] = slerp_rotations(R[:, R_["ankle"]], rx(D(35) * snap), smoothstep(lift))
+    return rig.clip(R, root - rig.J[0], ctx.fps, "kicking")
 
 
 def boxing(ctx: Ctx) -> MotionClip:
@@ -559,7 +594,7 @@ def turning_around(ctx: Ctx) -> MotionClip:
     t0 = ctx.u(0.3, 0.8)
     while t0 < ctx.seconds:
         total = D(180) * direction * np.clip(ctx.amplitude, 0.25, 2.0)
-        n_steps = max(2, int(np.ceil(abs(total) / D(50))))
+        n_steps = max(2, int(np.ceil(abs(total) / D(30))))  # small steps keep the hips untwisted
         dur = abs(total) / rate
         step_t = dur / n_steps
         # The inside foot goes first: turning left (+yaw), the left foot leads.
@@ -588,7 +623,7 @@ def turning_around(ctx: Ctx) -> MotionClip:
         rest = rig.foot_anchor_at_rest(side) + [sgn * 0.02, 0.0, 0.0]
         anchor = np.einsum("tab,b->ta", ry(yaw), rest)
         anchor[:, 1] = up
-        feet[side] = Foot(anchor, yaw + sgn * D(6), D(10) * (up > 0) * up / 0.06)
+        feet[side] = Foot(anchor, yaw + sgn * D(6), D(10) * up / 0.06)
     R = identity(ctx.T)
     idle(R, ctx, 0.5)
     R[:, 0] = ry(body_yaw)
@@ -673,7 +708,7 @@ def picking_up(ctx: Ctx) -> MotionClip:
     carry = point(G, P, 0, [-0.20, 0.10, 0.28])        # held in front of the hip
     target = floor * down[:, None] + carry * (1 - down[:, None])
     reach(R, ctx, root, "right", target, np.array([-0.8, 0.2, -0.5]), np.maximum(down, hold_obj))
-    R[:, L["shoulder"]] = rx(-0.8 * lean) @ R[:, L["shoulder"]]
+    R[:, L["shoulder"]] = rx(-0.8 * lean) @ arm_rotation("left", D(74) - D(25) * down, const(ctx, 0.0))
     feet = standing_feet(ctx, toe_out=D(12), spread=0.05)
     return stand(ctx, R, root, "picking_up", feet)
 
@@ -734,8 +769,8 @@ def crossing_arms(ctx: Ctx) -> MotionClip:
     relax_arms(R, ctx)
     G, P = ctx.rig.fk(R, root)
     # Right forearm over the left, both in front of the chest; each wrist near the other elbow.
-    left = point(G, P, 9, [-0.11, -0.10, 0.17])
-    right = point(G, P, 9, [0.10, -0.05, 0.21])
+    left = point(G, P, 9, [-0.06, -0.16, 0.22])
+    right = point(G, P, 9, [0.07, -0.05, 0.26])
     reach(R, ctx, root, "left", left, np.array([1.0, -0.5, 0.0]), act)
     reach(R, ctx, root, "right", right, np.array([-1.0, -0.5, 0.0]), act)
     for side in ("left", "right"):  # hands wrap round the opposite upper arm

@@ -105,7 +105,9 @@ def make_clip(kind: str, seconds: float = 4.0, fps: float = 30.0, seed: int = 0,
         clip = clip.mirrored(pelvis_rest=j0)
     if heading:
         clip = clip.turned(heading, pelvis_rest=j0)
-    clip = clip.ground(body)
+    # A recording played on another body drifts up and down with the pose; procedural
+    # clips are placed on this body already and need one shift at most.
+    clip = clip.ground(body, "contact" if cmu else "clip")
     desc = ", ".join(f"{k}={v}" for k, v in sorted(style.items()) if k not in ("body", "betas"))
     return clip.replace(kind=kind, source=f"motions.library seed={seed}" + (f" {desc}" if desc else ""))
 
@@ -114,7 +116,7 @@ def _cmu_clip(kind, seconds, fps, speed, rng, body, betas):
     from motions.bvh import read_bvh, retarget
     rest = body.rest_joints(betas)
     bvh = read_bvh(_cmu_files()[kind])
-    pose, pelvis, src_fps = retarget(bvh, rest_joints=rest)
+    pose, pelvis, src_fps = retarget(bvh, rest_joints=rest, scale_root=True)
     # Playing at `speed` is the same samples at a faster clock.
     clip = MotionClip(pose, pelvis - rest[0], src_fps * speed, kind=kind, source=bvh.path,
                       betas=None if betas is None else np.asarray(betas, float))

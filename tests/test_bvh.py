@@ -184,6 +184,34 @@ def _angles_deg(a, b):
     return np.degrees(np.arccos(np.clip(np.sum(a * b, -1), -1, 1)))
 
 
+@pytest.mark.parametrize("name", ["02_01_walk.bvh", "cmu_131_01_start_walk_stop.bvh"])
+def test_cmu_elbows_and_knees_bend_about_smpl_hinge_axes(name, stick_body):
+    """CMU elbows bend about a tilted axis of the T-pose frame; after retargeting each
+    SMPL knee bends about +X and each elbow about ∓Y, as SMPL's hinges do."""
+    pose, _, _ = retarget(read_bvh(CMU / name), rest_joints=stick_body.rest_joints())
+    aa = pose.reshape(-1, 24, 3)
+    for j, axis in ((4, [1, 0, 0]), (5, [1, 0, 0]), (18, [0, -1, 0]), (19, [0, 1, 0])):
+        angle = np.linalg.norm(aa[:, j], axis=1)
+        bent = angle > np.radians(20)
+        along = aa[bent, j] @ np.array(axis, float) / angle[bent]
+        assert bent.any() and np.median(along) > 0.95, (j, np.median(along))  # within ~18° of the hinge
+
+
+def test_root_scaled_by_leg_height(stick_body):
+    bvh = read_bvh(CMU / "02_01_walk.bvh")
+    rest = stick_body.rest_joints()
+    _, plain, _ = retarget(bvh, rest_joints=rest)
+    _, scaled, _ = retarget(bvh, rest_joints=rest, scale_root=True)
+    off = {n: bvh.skeleton.offsets[bvh.skeleton.index(n)] for n in ("LeftUpLeg", "LeftLeg", "LeftFoot")}
+    # Hips → LHipJoint (zero offset) → LeftUpLeg: hip drop + thigh + shin, in both skeletons.
+    source = (abs(off["LeftUpLeg"][1]) + np.linalg.norm(off["LeftLeg"]) + np.linalg.norm(off["LeftFoot"])) * 0.0564444
+    target = abs(rest[0, 1] - rest[1, 1]) + np.linalg.norm(rest[4] - rest[1]) + np.linalg.norm(rest[7] - rest[4])
+    right = {n: bvh.skeleton.offsets[bvh.skeleton.index(n)] for n in ("RightUpLeg", "RightLeg", "RightFoot")}
+    source_r = (abs(right["RightUpLeg"][1]) + np.linalg.norm(right["RightLeg"]) + np.linalg.norm(right["RightFoot"])) * 0.0564444
+    target_r = abs(rest[0, 1] - rest[2, 1]) + np.linalg.norm(rest[5] - rest[2]) + np.linalg.norm(rest[8] - rest[5])
+    np.testing.assert_allclose(scaled, plain * (target + target_r) / (source + source_r), rtol=1e-9)
+
+
 @pytest.mark.parametrize("name", CLIPS)
 def test_cmu_retarget_limb_directions_match_bvh_fk(name, stick_body):
     bvh = read_bvh(CMU / name)

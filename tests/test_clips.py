@@ -68,7 +68,23 @@ def test_ground_clip_and_frame_modes(body):
     np.testing.assert_allclose(low_f, 0.0, atol=1e-12)
     np.testing.assert_array_equal(f.trans[:, [0, 2]], clip.trans[:, [0, 2]])
     with pytest.raises(InputError, match="ground mode"):
-        clip.ground(body, mode="contact")
+        clip.ground(body, mode="bogus")
+
+
+def test_ground_contact_mode_follows_a_drifting_floor_but_keeps_a_jump(body):
+    fps, T = 30.0, 150
+    t = np.arange(T) / fps
+    floor = 0.10 * t / t[-1]                                       # the floor rises 10 cm over 5 s
+    jump = 0.25 * np.clip(np.sin(np.pi * (t - 2.0) / 0.4), 0, None) * ((t > 2.0) & (t < 2.4))
+    pose = np.zeros((T, 72))
+    rest_low = body.rest_vertices()[:, 1].min()
+    trans = np.stack([np.zeros(T), floor + jump - rest_low + 0.3, np.zeros(T)], 1)
+    clip = MotionClip(pose, trans, fps).ground(body, mode="contact", window=1.0)
+    low = body.forward(clip.pose, None, clip.trans).vertices[..., 1].min(axis=1)
+    standing = (t < 1.5) | (t > 2.9)
+    # On the drifting floor: the running minimum lags by up to drift × window/2 = 1 cm.
+    assert np.abs(low[standing & (t > 0.5) & (t < 4.5)]).max() < 0.012
+    assert low[np.argmin(np.abs(t - 2.2))] == pytest.approx(0.25, abs=0.03)  # still in the air
 
 
 def test_mirrored_clip_mirrors_the_skeleton(body):

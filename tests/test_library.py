@@ -169,7 +169,7 @@ def test_cmu_kinds_are_retargeted_windows(free):
     clip = make_clip("cmu:02_01_walk", seconds=1.0, fps=30.0, seed=0, body=free)
     assert clip.num_frames == 30 and clip.fps == 30.0 and clip.kind == "cmu:02_01_walk"
     low = free.forward(clip.pose, None, clip.trans).vertices[..., 1].min(axis=1)
-    assert abs(low.min()) < 1e-9
+    assert low.min() > -0.02 and np.median(np.abs(low)) < 0.02  # grounded ('contact' mode)
     short = make_clip("cmu:09_01_run", seconds=3.0, fps=30.0, seed=0, body=free)
     assert short.num_frames == (148 - 1) // 4 + 1  # the whole recording (T-pose frame dropped)
     assert make_clip("cmu:09_01_run", seconds=0.5, fps=30.0, seed=0, body=free, speed=2.0).num_frames == 15

@@ -31,3 +31,5 @@ joints:   # SMPL joint: BVH joint
   right_wrist: RightHand
 # CMU thighs are abducted 20 degrees at rest: align the limbs with the target's T-pose.
 align: [left_hip, right_hip, left_knee, right_knee, left_shoulder, right_shoulder, left_elbow, right_elbow]
+# Knees and elbows bend about their own measured axis, turned onto SMPL's (no sideways elbow bend).
+hinges: [left_knee, right_knee, left_elbow, right_elbow]
