@@ -33,16 +33,30 @@ GOAL_FPS = 50.0
 TUNED_MALLOC = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "100000000000"}
 
 
-def _median_time(fn, min_time: float, warmup: int = 1) -> float:
+def _median_time(fn, min_time: float, warmup: int = 1) -> tuple[float, float]:
+    """Median wall seconds and median process CPU seconds per call.
+
+    CPU time is the contention-robust figure on a shared machine: with one thread it
+    is the compute a call needs whatever else runs; with more threads it also counts
+    OpenMP spin-waiting.
+    """
     for _ in range(warmup):
         fn()
-    times: list[float] = []
+    wall: list[float] = []
+    cpu: list[float] = []
     start = time.perf_counter()
-    while len(times) < 3 or time.perf_counter() - start < min_time:
-        t0 = time.perf_counter()
+    while len(wall) < 3 or time.perf_counter() - start < min_time:
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return sorted(times)[len(times) // 2]
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return sorted(wall)[len(wall) // 2], sorted(cpu)[len(cpu) // 2]
+
+
+def _rates(fn, min_time: float) -> tuple[float, float]:
+    """(frames per wall second, frames per CPU second)."""
+    w, c = _median_time(fn, min_time)
+    return B * T / w, B * T / c
 
 
 def _clouds(seed: int = 0):
@@ -97,7 +111,7 @@ def measure(bf16: bool, threads: int, min_time: float, rows: list[str]) -> dict:
     for name in rows:
         if name == "sampling":
             with torch.inference_mode():
-                out[name] = {"fwd": B * T / _median_time(sampling, min_time)}
+                out[name] = {"fwd": _rates(sampling, min_time)}
             continue
         model, is_encoder = models[name]
         x = flat if is_encoder else pts
@@ -117,9 +131,9 @@ def measure(bf16: bool, threads: int, min_time: float, rows: list[str]) -> dict:
             loss.backward()
 
         model.eval()
-        res = {"fwd": B * T / _median_time(forward, min_time)}
+        res = {"fwd": _rates(forward, min_time)}
         model.train()
-        res["fwd_bwd"] = B * T / _median_time(forward_backward, min_time)
+        res["fwd_bwd"] = _rates(forward_backward, min_time)
         out[name] = res
     return out
 
@@ -164,18 +178,19 @@ def main() -> None:
     for variant in args.variants:
         r = _child(args, bf16="bf16" in variant, tuned="malloc" in variant)
         base = r["pointnet"]
-        print(f"\n[{variant}] frames/s (x the PointNet baseline of this run)")
-        print(f"  {'':10s} {'forward':>20s} {'forward+backward':>20s}")
+        print(f"\n[{variant}] frames per wall second (x the PointNet baseline of this run); "
+              f"frames per CPU second in brackets")
+        print(f"  {'':10s} {'forward':>30s} {'forward+backward':>30s}")
         for name in args.rows:
             cells = []
             for k in ("fwd", "fwd_bwd"):
                 v = r[name].get(k)
-                cells.append("-" if v is None else f"{v:8.1f} ({v / base[k]:5.2f}x)")
-            print(f"  {name:10s} {cells[0]:>20s} {cells[1]:>20s}")
+                cells.append("-" if v is None else f"{v[0]:7.1f} ({v[0] / base[k][0]:5.2f}x) [{v[1]:7.1f}]")
+            print(f"  {name:10s} {cells[0]:>30s} {cells[1]:>30s}")
         if "lidarcap" in r:
-            fps = r["lidarcap"]["fwd"]
+            fps = r["lidarcap"]["fwd"][0]
             verdict = "meets" if fps >= GOAL_FPS else "misses"
-            print(f"  full model inference {fps:.1f} frames/s: {verdict} the {GOAL_FPS:.0f} frames/s goal")
+            print(f"  full model inference {fps:.1f} frames/s wall: {verdict} the {GOAL_FPS:.0f} frames/s goal")
     print(f"\nload average {os.getloadavg()[0]:.2f} at the end (other work on the machine depresses the figures)")
 
 

@@ -97,7 +97,13 @@ class JointRegressor(nn.Module):
         self.linear_out = nn.Linear(2 * hidden, NUM_JOINTS * 3)
 
     def forward(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h, _ = self.gru(torch.relu(self.dropout(self.linear_in(feats))))
+        x = torch.relu(self.dropout(self.linear_in(feats)))
+        if x.device.type == "cpu":
+            # The GRU under CPU bf16 autocast was 7x slower than in float32 (measured).
+            with torch.autocast("cpu", enabled=False):
+                h, _ = self.gru(x.float())
+        else:
+            h, _ = self.gru(x)
         b, t, _ = feats.shape
         return self.linear_out(h).reshape(b, t, NUM_JOINTS, 3), h
 

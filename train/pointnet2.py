@@ -30,6 +30,31 @@ _CPU_CHUNK_ELEMENTS = 1 << 20
 _CPU_EVAL_ROWS = 1 << 13
 
 
+def _fused_linear_relu_op():
+    try:
+        op = torch.ops.mkldnn._linear_pointwise
+    except (AttributeError, RuntimeError):
+        return None
+    return op if torch.backends.mkldnn.is_available() else None
+
+
+# oneDNN's fused Linear + bias + ReLU (the op torch's own CPU compiler emits): on CPU
+# inference it skips the separate bias copy and ReLU passes, about 25 % of a layer in
+# float32 and more in bfloat16. It has no backward, so it is only used without autograd.
+_FUSED_LINEAR_RELU = _fused_linear_relu_op()
+
+
+def linear_relu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """relu(x @ weight.T + bias) for 2-D x, honouring CPU autocast."""
+    if (_FUSED_LINEAR_RELU is not None and x.device.type == "cpu"
+            and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad
+                                                  or bias.requires_grad))):
+        dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
+        if dtype in (torch.float32, torch.bfloat16):
+            return _FUSED_LINEAR_RELU(x.to(dtype), weight.to(dtype), bias.to(dtype), "relu", [], "")
+    return nn.functional.linear(x, weight, bias).relu_()
+
+
 def farthest_point_sample(xyz: torch.Tensor, npoint: int,
                           generator: torch.Generator | None = None) -> torch.Tensor:
     """Indices (B, npoint) of farthest point sampling on clouds (B, N, 3).
@@ -158,10 +183,10 @@ class SharedMLP(nn.Module):
                 # In place is safe: BatchNorm's backward needs its input, not its output.
                 x = self.norms[i](x).relu_()
             else:
-                if not skip:
-                    w, b = self._folded(i)
-                    x = torch.addmm(b, x, w.t())
-                x = x.relu_()
+                if skip:
+                    x = x.relu_()
+                else:
+                    x = linear_relu(x, *self._folded(i))
         return x.reshape(*shape[:-1], x.shape[-1])
 
 
