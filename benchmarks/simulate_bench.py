@@ -5,7 +5,8 @@ Figures, all measured in this run on the same frames:
   ctypes) against raw Embree through embreex (`EmbreeScene.run`, a C loop over
   rtcIntersect1) and a Python loop over rtcIntersect1, on identical culled rays;
 - scan: frames/s of `Scanner.scan` (culling, BVH refit, rolling shutter, noise) on
-  pre-posed keyframes, plus skinning cost when the free body is available;
+  pre-posed float32 keyframes, its time per stage, plus skinning cost when the free
+  body is available;
 - full frame: the baseline of a trimesh/embreex scene built per frame and every ray
   of the frame cast with `intersects_location`;
 - points per person against distance.
@@ -81,12 +82,14 @@ def walking_frames(n: int, seed: int = 0):
     return faces, keys, dist, name, skin_s
 
 
-def bench_scan(sensor, faces, keys, noise) -> dict:
+def bench_scan(sensor, faces, keys, noise, after_warmup=None) -> dict:
     from simulate.scan import Scanner
 
     scanner = Scanner(faces, keys.shape[2])
     times = [0.0, sensor.frame_period]
-    scanner.scan(sensor, keys[0], noise=noise, times=times)           # warm-up
+    scanner.scan(sensor, keys[0], noise=noise, times=times)           # warm-up (builds the BVH)
+    if after_warmup is not None:
+        after_warmup()
     counts = np.empty(len(keys), np.int64)
     c0, t0 = time.process_time(), time.perf_counter()
     for k in range(len(keys)):
@@ -95,6 +98,38 @@ def bench_scan(sensor, faces, keys, noise) -> dict:
     # CPU time as well: on a shared machine wall time also counts other processes' turns.
     return {"frames_per_s": len(keys) / dt, "ms_per_frame": 1000 * dt / len(keys),
             "cpu_frames_per_s": len(keys) / cpu, "points": counts}
+
+
+def bench_stages(sensor, faces, keys, noise) -> dict:
+    """ms/frame of the parts of `Scanner.scan` (wall time of wrapped calls; `other` is
+    the rest: box, noise, bookkeeping). Refit runs inside intersect; cast excludes it."""
+    import simulate.scan as sc
+    from simulate.embree import Scene
+
+    timed = {"culling": (sc, "culled_rays"), "refit": (Scene, "commit"), "cast": (Scene, "intersect"),
+             "refine": (sc.Scanner, "_refine")}
+    total = dict.fromkeys(timed, 0.0)
+    undo = []
+    for label, (owner, name) in timed.items():
+        fn = getattr(owner, name)
+
+        def wrapped(*a, _fn=fn, _label=label, **k):
+            t0 = time.perf_counter()
+            try:
+                return _fn(*a, **k)
+            finally:
+                total[_label] += time.perf_counter() - t0
+        setattr(owner, name, wrapped)
+        undo.append((owner, name, fn))
+    try:
+        r = bench_scan(sensor, faces, keys, noise, after_warmup=lambda: total.update(dict.fromkeys(total, 0.0)))
+    finally:
+        for owner, name, fn in undo:
+            setattr(owner, name, fn)
+    total["cast"] -= total["refit"]
+    ms = {k: 1000 * v / len(keys) for k, v in total.items()}
+    ms["other"] = r["ms_per_frame"] - sum(ms.values())
+    return ms
 
 
 def culled_batches(sensor, faces, keys) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -226,6 +261,8 @@ def main() -> None:
     for label, r in (("exact", exact), ("noise", noisy)):
         print(f"scan {label}: frames_per_s={r['frames_per_s']:.0f} ms_per_frame={r['ms_per_frame']:.3f} "
               f"cpu_frames_per_s={r['cpu_frames_per_s']:.0f}")
+    stages = bench_stages(sensor, faces, keys, True)
+    print("scan noise stages ms_per_frame: " + " ".join(f"{k}={v:.3f}" for k, v in stages.items()))
     for lo, hi in ((12, 16), (16, 20), (20, 24), (24, 28)):
         sel = (dist >= lo) & (dist < hi)
         pts = noisy["points"][sel]
