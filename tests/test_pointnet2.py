@@ -191,16 +191,17 @@ def test_pointnet_baseline_is_permutation_invariant():
 
 
 def test_linear_relu_fused_path_matches_plain_and_keeps_autograd():
-    from train.pointnet2 import linear_relu
+    from train.pointnet2 import linear_act
     g = torch.Generator().manual_seed(0)
     x, w, b = torch.randn(300, 20, generator=g), torch.randn(40, 20, generator=g), torch.randn(40, generator=g)
     ref = torch.relu(x @ w.t() + b)
     with torch.no_grad():
-        torch.testing.assert_close(linear_relu(x, w, b), ref, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(linear_act(x, w, b), ref, atol=1e-5, rtol=1e-5)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            out = linear_relu(x, w, b)
+            out = linear_act(x, w, b)
         assert out.dtype == torch.bfloat16
         torch.testing.assert_close(out.float(), ref, atol=0.1, rtol=0.05)
+        torch.testing.assert_close(linear_act(x, w, b, relu=False), x @ w.t() + b, atol=1e-5, rtol=1e-5)
     w.requires_grad_()
-    linear_relu(x, w, b).sum().backward()
+    linear_act(x, w, b).sum().backward()
     torch.testing.assert_close(w.grad, ((x @ w.detach().t() + b) > 0).float().t() @ x)

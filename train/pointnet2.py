@@ -30,7 +30,7 @@ _CPU_CHUNK_ELEMENTS = 1 << 20
 _CPU_EVAL_ROWS = 1 << 13
 
 
-def _fused_linear_relu_op():
+def _fused_linear_op():
     try:
         op = torch.ops.mkldnn._linear_pointwise
     except (AttributeError, RuntimeError):
@@ -38,21 +38,34 @@ def _fused_linear_relu_op():
     return op if torch.backends.mkldnn.is_available() else None
 
 
-# oneDNN's fused Linear + bias + ReLU (the op torch's own CPU compiler emits): on CPU
-# inference it skips the separate bias copy and ReLU passes, about 25 % of a layer in
+# oneDNN's fused Linear + bias (+ ReLU), the op torch's own CPU compiler emits: on CPU
+# inference it skips the separate bias-copy and ReLU passes, about 25 % of a layer in
 # float32 and more in bfloat16. It has no backward, so it is only used without autograd.
-_FUSED_LINEAR_RELU = _fused_linear_relu_op()
+_FUSED_LINEAR = _fused_linear_op()
 
 
-def linear_relu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """relu(x @ weight.T + bias) for 2-D x, honouring CPU autocast."""
-    if (_FUSED_LINEAR_RELU is not None and x.device.type == "cpu"
+def linear_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool = True) -> torch.Tensor:
+    """x @ weight.T + bias for 2-D x, then ReLU if `relu`; honours CPU autocast."""
+    if (_FUSED_LINEAR is not None and x.device.type == "cpu"
             and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad
                                                   or bias.requires_grad))):
         dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
         if dtype in (torch.float32, torch.bfloat16):
-            return _FUSED_LINEAR_RELU(x.to(dtype), weight.to(dtype), bias.to(dtype), "relu", [], "")
-    return nn.functional.linear(x, weight, bias).relu_()
+            return _FUSED_LINEAR(x.to(dtype), weight.to(dtype), bias.to(dtype),
+                                 "relu" if relu else "none", [], "")
+    y = nn.functional.linear(x, weight, bias)
+    return y.relu_() if relu else y
+
+
+def max_pool_relu(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """relu(max over `dim`) = max over `dim` of relu (ReLU is monotonic), with the ReLU
+    on the pooled tensor only: one pass less over the largest activations."""
+    if torch.is_grad_enabled() and x.requires_grad:
+        # max() routes the gradient to one element through its indices, which trained
+        # ~1.7x faster than amax()'s tie-splitting backward (and is what the CUDA
+        # max-pool of the reference does).
+        return torch.relu(x.max(dim).values)
+    return x.amax(dim).relu_()
 
 
 def farthest_point_sample(xyz: torch.Tensor, npoint: int,
@@ -169,24 +182,26 @@ class SharedMLP(nn.Module):
         """Layer 0 as (weight, bias): the bare Linear in training, BatchNorm folded in at eval."""
         return (self.linears[0].weight, None) if self.training else self._folded(0)
 
-    def forward(self, x: torch.Tensor, first_linear_done: bool = False) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, first_linear_done: bool = False, relu_last: bool = True) -> torch.Tensor:
         """x (..., C_in) -> (..., C_out).
 
-        With `first_linear_done`, x is already layer 0 applied with `first_affine()`.
+        With `first_linear_done`, x is already layer 0 applied with `first_affine()`;
+        `relu_last=False` leaves the last ReLU to the caller (see `max_pool_relu`).
         """
         shape = x.shape
         x = x.reshape(-1, shape[-1])
+        last = len(self.linears) - 1
         for i in range(len(self.linears)):
             skip = i == 0 and first_linear_done
+            relu = relu_last or i < last
             if self.training:
-                x = x if skip else self.linears[i](x)
+                x = self.norms[i](x if skip else self.linears[i](x))
                 # In place is safe: BatchNorm's backward needs its input, not its output.
-                x = self.norms[i](x).relu_()
+                x = x.relu_() if relu else x
+            elif skip:
+                x = x.relu_() if relu else x
             else:
-                if skip:
-                    x = x.relu_()
-                else:
-                    x = linear_relu(x, *self._folded(i))
+                x = linear_act(x, *self._folded(i), relu=relu)
         return x.reshape(*shape[:-1], x.shape[-1])
 
 
@@ -209,9 +224,9 @@ class SetAbstraction(nn.Module):
     def _pool(self, per_point: torch.Tensor, per_centre: torch.Tensor | None,
               idx: torch.Tensor | None) -> torch.Tensor:
         if idx is None:
-            return self.mlp(per_point, first_linear_done=True).amax(dim=1)
+            return max_pool_relu(self.mlp(per_point, first_linear_done=True, relu_last=False), dim=1)
         pre = gather_points(per_point, idx) - per_centre[:, :, None, :]
-        return self.mlp(pre, first_linear_done=True).amax(dim=2)
+        return max_pool_relu(self.mlp(pre, first_linear_done=True, relu_last=False), dim=2)
 
     def forward(self, xyz: torch.Tensor, features: torch.Tensor | None,
                 generator: torch.Generator | None = None) -> tuple[torch.Tensor | None, torch.Tensor]:
@@ -275,7 +290,7 @@ class PointNetEncoder(nn.Module):
         self.out_channels = mlp[-1]
 
     def forward(self, points: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        return self.mlp(points).amax(dim=1)
+        return max_pool_relu(self.mlp(points, relu_last=False), dim=1)
 
 
 # The official encoder (lidarcap.md §3.1).
