@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import types
-import typing
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
@@ -196,6 +195,20 @@ def load_config(cls: type[T], path: str | Path, overrides: dict[str, Any] | None
             node = node.setdefault(p, {})
         node[parts[-1]] = value
     return from_dict(cls, data, source=str(path))
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, Any]:
+    """`--set KEY=VALUE` pairs (values read as YAML) → dotted overrides for `load_config`."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {pair!r}: expected KEY=VALUE, e.g. --set optim.lr=3e-4")
+        try:
+            out[key] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {pair!r}: the value is not valid YAML ({exc})") from None
+    return out
 
 
 def to_dict(obj: Any) -> Any:

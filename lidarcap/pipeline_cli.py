@@ -4,25 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from lidarcap.errors import InputError
-
-
-def _overrides(pairs: list[str]) -> dict:
-    import yaml
-
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise InputError(f"--set {pair!r}: expected KEY=VALUE, e.g. --set finetune.fraction=0.2")
-        out[key] = yaml.safe_load(value)
-    return out
+from lidarcap.config import parse_overrides
 
 
 def _run(args: argparse.Namespace) -> int:
     from lidarcap.pipeline import load_pipeline_config, run_pipeline
 
-    cfg = load_pipeline_config(args.config, _overrides(args.set))
+    cfg = load_pipeline_config(args.config, parse_overrides(args.set))
     path = run_pipeline(cfg)
     print(f"report: {path}")
     return 0
@@ -31,7 +19,7 @@ def _run(args: argparse.Namespace) -> int:
 def _study(args: argparse.Namespace) -> int:
     from lidarcap.studies import run_study
 
-    path = run_study(args.kind, args.config, _overrides(args.set))
+    path = run_study(args.kind, args.config, parse_overrides(args.set))
     print(f"report: {path}")
     return 0
 

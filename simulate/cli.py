@@ -5,20 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-
-def _set_pairs(pairs: list[str]) -> dict:
-    """--set key=value pairs (values parsed as YAML) → dotted overrides."""
-    import yaml
-
-    from lidarcap.errors import InputError
-
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise InputError(f"--set: expected key=value, got {pair!r}")
-        out[key] = yaml.safe_load(value)
-    return out
+from lidarcap.config import parse_overrides
 
 
 def _print_summary(summary: dict) -> None:
@@ -41,7 +28,7 @@ def _simulate(args: argparse.Namespace) -> int:
         raise InputError("simulate: --config and --out are required (or use `lidarcap simulate merge`)")
     if args.workers < 1:
         raise InputError(f"--workers: expected a positive number, got {args.workers}")
-    cfg = load_simulate_config(args.config, _set_pairs(args.set))
+    cfg = load_simulate_config(args.config, parse_overrides(args.set))
     result = generate(cfg, args.out, resume=args.resume, shard=args.shard, workers=args.workers)
     if "splits" in result:
         _print_summary(result)

@@ -11,19 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from lidarcap.errors import InputError
-
-
-def _overrides(pairs: list[str]) -> dict[str, Any]:
-    import yaml
-
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise InputError(f"--set {pair!r}: expected KEY=VALUE, e.g. --set optim.lr=3e-4")
-        out[key] = yaml.safe_load(value)
-    return out
+from lidarcap.config import parse_overrides
 
 
 def _run_training(args: argparse.Namespace, overrides: dict[str, Any], init_from: str | None,
@@ -48,11 +36,11 @@ def _run_training(args: argparse.Namespace, overrides: dict[str, Any], init_from
 
 
 def _train(args: argparse.Namespace) -> int:
-    return _run_training(args, _overrides(args.set), None, False)
+    return _run_training(args, parse_overrides(args.set), None, False)
 
 
 def _finetune(args: argparse.Namespace) -> int:
-    overrides = _overrides(args.set)
+    overrides = parse_overrides(args.set)
     if args.fraction is not None:
         overrides["data.fraction"] = args.fraction
     return _run_training(args, overrides, args.init_from, args.freeze_encoder)
