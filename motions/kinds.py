@@ -81,10 +81,10 @@ def standing_feet(ctx: Ctx, toe_out: float = D(7), spread: float = 0.0,
     return feet
 
 
-def arm_rotation(side: str, lower: np.ndarray, forward: np.ndarray, out: np.ndarray | float = 0.0) -> np.ndarray:
+def arm_rotation(side: str, lower: np.ndarray, forward: np.ndarray) -> np.ndarray:
     """Shoulder rotation: arm lowered from the T-pose by `lower`, then swung forward."""
     s = 1.0 if side == "left" else -1.0
-    return rx(-np.asarray(forward)) @ rz(-s * (np.asarray(lower) - out))
+    return rx(-np.asarray(forward)) @ rz(-s * np.asarray(lower))
 
 
 def elbow_rotation(side: str, flex: np.ndarray) -> np.ndarray:
@@ -97,7 +97,7 @@ def relax_arms(R: np.ndarray, ctx: Ctx, lower: float = D(74), elbow: float = D(1
     n = smooth_noise(ctx.t, ctx.rng, 4, freq=0.25, amp=noise)
     for k, (side, j) in enumerate((("left", L), ("right", R_))):
         R[:, j["shoulder"]] = arm_rotation(side, lower + n[:, 2 * k], n[:, 2 * k + 1])
-        R[:, j["elbow"]] = elbow_rotation(side, elbow + np.abs(n[:, 2 * k + 1]))
+        R[:, j["elbow"]] = elbow_rotation(side, elbow + n[:, 2 * k + 1] ** 2 / max(noise, 1e-9))
 
 
 def bend_spine(R: np.ndarray, flex=0.0, side=0.0, twist=0.0, split=(0.3, 0.35, 0.35)) -> None:
@@ -290,9 +290,10 @@ def gait(ctx: Ctx, name: str) -> MotionClip:
         R[:, j["ankle"]] = rx(-ankle)
         R[:, j["foot"]] = rx(-D(25) * bump(ph, g.duty - 0.05, 0.1))  # toes bend at push-off
         other = s["right" if side == "left" else "left"]
-        fwd = D(g.arm_swing * amp * stride) * np.cos(2 * np.pi * (other - 0.9))
-        R[:, j["shoulder"]] = arm_rotation(side, const(ctx, D(78)), fwd)
-        R[:, j["elbow"]] = elbow_rotation(side, D(g.elbow) + 0.5 * np.maximum(fwd, 0))
+        swing = np.cos(2 * np.pi * (other - 0.9))
+        R[:, j["shoulder"]] = arm_rotation(side, const(ctx, D(78)), D(g.arm_swing * amp * stride) * swing)
+        # The elbow bends more as the arm swings forward.
+        R[:, j["elbow"]] = elbow_rotation(side, D(g.elbow + 0.25 * g.arm_swing * amp * stride * (1 + swing)))
     bend_spine(R, D(g.lean * 0.6) + n[:, 1], -0.6 * p_roll, -0.9 * p_yaw + n[:, 2])
     turn_head(R, -0.3 * p_yaw, -D(g.lean * 0.8) + n[:, 3])
     clip = ctx.rig.place_gait(R, support, ctx.fps, name)
@@ -437,7 +438,7 @@ def squatting(ctx: Ctx) -> MotionClip:
 def stretching(ctx: Ctx) -> MotionClip:
     t = ctx.t
     seq = ctx.rng.permutation(["up", "side", "twist", "forward"])
-    times, phases, t0 = [], [], ctx.u(0.3, 0.8) / ctx.speed
+    times, t0 = [], ctx.u(0.3, 0.8) / ctx.speed
     while t0 < ctx.seconds:
         for name in seq:
             times.append((t0, name))
@@ -551,14 +552,14 @@ def boxing(ctx: Ctx) -> MotionClip:
     relax_arms(R, ctx, noise=D(1))
     G, P = rig.fk(R, root)
     for side, sgn in (("left", 1.0), ("right", -1.0)):
-        guard = point(G, P, 15, [sgn * 0.10, -0.14, 0.22])
-        aim = np.array([-sgn * 0.15, 0.1, 1.0]) / np.linalg.norm([-sgn * 0.15, 0.1, 1.0])
+        guard = point(G, P, 15, [sgn * 0.12, -0.14, 0.22])
+        aim = np.array([-sgn * 0.08, 0.15, 1.0]) / np.linalg.norm([-sgn * 0.08, 0.15, 1.0])
         punch = P[:, JOINTS[side]["shoulder"]] + np.einsum("tab,b->ta", G[:, 9], 0.97 * rig.arm_length * aim)
-        swing = point(G, P, 9, [-sgn * 0.05, 0.28, 0.38])
+        swing = point(G, P, 9, [sgn * 0.04, 0.26, 0.40])
         e = ext[side][:, None]
         hk = hook[side][:, None]
         target = guard * (1 - e - hk) + punch * e + swing * hk
-        pole = np.array([sgn * 0.6, -1.0, -0.3]) + hk * np.array([sgn * 0.5, 1.2, 0.0])
+        pole = np.array([sgn * 0.9, -1.0, -0.3]) + hk * np.array([sgn * 0.5, 1.2, 0.0])
         reach(R, ctx, root, side, target, pole, np.ones(ctx.T))
     return stand(ctx, R, root, "boxing", feet)
 
@@ -575,7 +576,7 @@ def clapping(ctx: Ctx) -> MotionClip:
     f = 2.4 * ctx.speed * ctx.u(0.85, 1.15)
     gap = 0.065 + 0.13 * ctx.amplitude * (0.5 - 0.5 * np.cos(2 * np.pi * f * t)) ** 0.7
     for side, sgn in (("left", 1.0), ("right", -1.0)):
-        target = point(G, P, 9, np.stack([sgn * gap / 2, 0.0 * t - 0.02, 0.36 + 0 * t], 1))
+        target = point(G, P, 9, np.stack([sgn * gap / 2, const(ctx, -0.02), const(ctx, 0.36)], 1))
         reach(R, ctx, root, side, target, np.array([sgn * 0.8, -1.0, -0.2]), act)
         R[:, JOINTS[side]["wrist"]] = rx(-D(60) * act)
     return stand(ctx, R, root, "clapping")
@@ -683,7 +684,7 @@ def sit_stand(ctx: Ctx) -> MotionClip:
         R[:, j["shoulder"]] = arm_rotation(side, const(ctx, D(74)), D(45) * act + D(30) * travel)
         R[:, j["elbow"]] = elbow_rotation(side, D(14) + D(35) * act)
     feet = standing_feet(ctx, toe_out=D(10), spread=0.03,
-                         offsets={s: np.stack([0 * t, 0 * t, 0.04 * act], 1) for s in ("left", "right")})
+                         offsets={s: np.stack([const(ctx, 0), const(ctx, 0), 0.04 * act], 1) for s in ("left", "right")})
     return stand(ctx, R, root, "sit_stand", feet)
 
 
@@ -701,13 +702,13 @@ def picking_up(ctx: Ctx) -> MotionClip:
     R[:, 0] = rx(lean)
     bend_spine(R, 0.4 * lean, 0.0, -D(10) * down)
     turn_head(R, -D(8) * down, 0.2 * lean)
-    root = pelvis_at(ctx, y=-0.36 * np.clip(ctx.amplitude, 0.5, 1.3) * down, z=-0.22 * np.sin(lean))
+    root = pelvis_at(ctx, y=-0.36 * np.clip(ctx.amplitude, 0.5, 1.1) * down, z=-0.22 * np.sin(lean))
     relax_arms(R, ctx)
     G, P = rig.fk(R, root)
-    floor = np.tile([-0.14, 0.17, 0.36], (ctx.T, 1))   # wrist over the object on the floor, heading frame
+    floor = np.tile([-0.20, 0.17, 0.36], (ctx.T, 1))   # wrist over the object on the floor, heading frame
     carry = point(G, P, 0, [-0.20, 0.10, 0.28])        # held in front of the hip
     target = floor * down[:, None] + carry * (1 - down[:, None])
-    reach(R, ctx, root, "right", target, np.array([-0.8, 0.2, -0.5]), np.maximum(down, hold_obj))
+    reach(R, ctx, root, "right", target, np.array([-1.0, 0.2, -0.3]), 1 - (1 - down) * (1 - hold_obj))
     R[:, L["shoulder"]] = rx(-0.8 * lean) @ arm_rotation("left", D(74) - D(25) * down, const(ctx, 0.0))
     feet = standing_feet(ctx, toe_out=D(12), spread=0.05)
     return stand(ctx, R, root, "picking_up", feet)
@@ -716,7 +717,6 @@ def picking_up(ctx: Ctx) -> MotionClip:
 def dancing(ctx: Ctx) -> MotionClip:
     """Step-touch to a beat, hips swaying and bouncing, arms in a seeded pattern."""
     t = ctx.t
-    rig = ctx.rig
     bpm = ctx.u(100, 126) * ctx.speed
     beat = 60.0 / bpm
     b = t / beat + ctx.u(0, 0.3)
@@ -732,8 +732,8 @@ def dancing(ctx: Ctx) -> MotionClip:
     lift_r = 0.05 * (np.sin(np.pi * np.clip(bar / 0.7, 0, 1)) ** 2 + np.sin(np.pi * np.clip((bar - 3) / 0.7, 0, 1)) ** 2)
     lift_l = 0.05 * (np.sin(np.pi * np.clip((bar - 1) / 0.7, 0, 1)) ** 2 + np.sin(np.pi * np.clip((bar - 2) / 0.7, 0, 1)) ** 2)
     feet = standing_feet(ctx, toe_out=D(10), offsets={
-        "right": np.stack([right_x + 0 * t, lift_r, 0 * t], 1),
-        "left": np.stack([left_x + 0 * t, lift_l, 0 * t], 1)})
+        "right": np.stack([right_x, lift_r, const(ctx, 0)], 1),
+        "left": np.stack([left_x, lift_l, const(ctx, 0)], 1)})
     centre = 0.5 * (feet["left"].anchor[:, 0] + feet["right"].anchor[:, 0])
     bounce = 0.5 - 0.5 * np.cos(2 * np.pi * b)
     sway = np.sin(np.pi * b)
@@ -746,12 +746,12 @@ def dancing(ctx: Ctx) -> MotionClip:
     for side, j in (("left", L), ("right", R_)):
         ph = np.pi * b + (0 if side == "left" else np.pi)
         if style == 0:    # arms pumping in front
-            lower, fwd, el = D(70) + 0 * t, D(35) + D(25) * np.sin(ph), D(80) + D(20) * np.sin(ph)
+            lower, fwd, el = const(ctx, D(70)), D(35) + D(25) * np.sin(ph), D(80) + D(20) * np.sin(ph)
         elif style == 1:  # disco point, alternating up and down
             up = 0.5 + 0.5 * np.sin(ph / 2)
-            lower, fwd, el = D(70) - D(110) * up, D(20) + 0 * t, D(20) + 0 * t
+            lower, fwd, el = D(70) - D(110) * up, const(ctx, D(20)), const(ctx, D(20))
         else:             # swinging side to side
-            lower, fwd, el = D(60) + D(20) * np.sin(ph), D(25) + 0 * t, D(45) + 0 * t
+            lower, fwd, el = D(60) + D(20) * np.sin(ph), const(ctx, D(25)), const(ctx, D(45))
         R[:, j["shoulder"]] = arm_rotation(side, lower, fwd)
         R[:, j["elbow"]] = elbow_rotation(side, el)
     return stand(ctx, R, root, "dancing", feet)

@@ -9,8 +9,8 @@ from scipy.spatial.transform import Rotation
 from lidarcap.config import ConfigError
 from lidarcap.errors import InputError
 from motions.body import load_body_model
-from motions.bvh import (CMU_3DSMAX, CMU_MOTIONBUILDER, JointMap, detect_joint_map, forward_kinematics,
-                         load_joint_map, read_bvh, retarget)
+from motions.bvh import (CMU_3DSMAX, CMU_MOTIONBUILDER, detect_joint_map, forward_kinematics, load_joint_map,
+                         read_bvh, retarget)
 from tests.smpl_fixtures import stick_model
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,5 +1,7 @@
 """MotionClip: resampling (slerp), grounding, mirroring, turning, saving and loading."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -143,3 +145,27 @@ def test_bad_clips_and_files_raise_input_error(tmp_path):
     np.savez(own, clip_format=np.array("lidarcap-motion-clip-v1"), pose=np.zeros((2, 72)))
     with pytest.raises(InputError, match="own.npz: saved clip is missing key 'trans'"):
         load_clip(own)
+
+
+def test_cli_list_convert_and_preview(tmp_path, capsys):
+    from lidarcap.cli import main
+    stick = tmp_path / "stick.npz"
+    np.savez(stick, **stick_model(seed=7, pose_correctives=False))
+    assert main(["motions", "list"]) == 0
+    kinds = capsys.readouterr().out.split()
+    assert "walking" in kinds and "cmu:02_01_walk" in kinds
+    bvh = Path(__file__).resolve().parents[1] / "motions" / "assets" / "cmu" / "09_01_run.bvh"
+    out = tmp_path / "run.npz"
+    assert main(["motions", "convert", str(bvh), "--out", str(out), "--fps", "30", "--body", str(stick)]) == 0
+    clip = load_clip(out)
+    assert clip.fps == 30.0 and clip.num_frames == (148 - 1) // 4 + 1
+    png, gif = tmp_path / "p.png", tmp_path / "p.gif"
+    assert main(["motions", "preview", "waving", "--out", str(png), "--seconds", "1", "--fps", "10",
+                 "--frames", "3", "--body", str(stick), "--handedness", "left"]) == 0
+    assert main(["motions", "preview", str(out), "--out", str(gif), "--gif-fps", "5", "--body", str(stick)]) == 0
+    from PIL import Image
+    assert Image.open(png).size[0] > 100
+    with Image.open(gif) as im:
+        assert im.n_frames == len(range(0, clip.num_frames, 6))
+    assert main(["motions", "preview", "waving", "--out", str(tmp_path / "x.jpg"), "--body", str(stick)]) == 2
+    assert main(["motions", "convert", str(tmp_path / "missing.bvh"), "--out", str(out)]) == 2
