@@ -74,7 +74,10 @@ def lbs(v_template: np.ndarray, shapedirs: np.ndarray, posedirs: np.ndarray | No
         rest_joints = np.broadcast_to(rest, (T, J, 3))
     else:
         v_shaped = shaped_template(v_template, shapedirs, betas)
-        rest_joints = np.einsum("jv,tvc->tjc", J_regressor, v_shaped)
+        # Linear in β, so regress the template and the shape directions once, not each mesh.
+        rest_joints = (J_regressor @ v_template) + (
+            betas @ np.einsum("jv,vcb->jcb", J_regressor, shapedirs[:, :, :betas.shape[-1]]).reshape(J * 3, -1).T
+        ).reshape(T, J, 3)
     if posedirs is not None:
         feat = (rotmats[:, 1:] - np.eye(3)).reshape(T, -1)
         v_posed = v_shaped + (feat @ posedirs.reshape(V * 3, -1).T).reshape(T, V, 3)
@@ -84,11 +87,12 @@ def lbs(v_template: np.ndarray, shapedirs: np.ndarray, posedirs: np.ndarray | No
     # A_j = G_j · [I | −J_j]: skinning transforms relative to the rest pose.
     A = G[..., :3, :].copy()
     A[..., :, 3] -= np.einsum("tjab,tjb->tja", G[..., :3, :3], rest_joints)
-    # One BLAS product blends the 3×4 transforms of every frame: (V, J) @ (J, 12) per frame.
-    blend = np.matmul(weights, A.reshape(T, J, 12))  # (T, V, 12)
+    # One GEMM blends the 3×4 transforms of every frame, (T·12, J) @ (J, V); the result is
+    # laid out vertex-last so the final affine map is a few contiguous multiply-adds.
+    blend = (A.reshape(T, J, 12).transpose(0, 2, 1).reshape(T * 12, J) @ weights.T).reshape(T, 3, 4, V)
     x, y, z = (v_posed[..., c] for c in range(3))
-    verts = np.stack([blend[..., 4 * r] * x + blend[..., 4 * r + 1] * y + blend[..., 4 * r + 2] * z
-                      + blend[..., 4 * r + 3] for r in range(3)], axis=-1)
+    verts = np.stack([blend[:, r, 0] * x + blend[:, r, 1] * y + blend[:, r, 2] * z + blend[:, r, 3]
+                      for r in range(3)], axis=-1)
     return verts, G[..., :3, 3].copy()
 
 
