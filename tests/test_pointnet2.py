@@ -33,6 +33,11 @@ def test_fps_matches_naive_numpy_with_duplicates():
     idx = farthest_point_sample(torch.tensor(clouds, dtype=torch.float32), 256).numpy()
     for b in range(len(clouds)):
         assert idx[b].tolist() == _naive_fps(clouds[b].astype(np.float32).astype(np.float64), 256)
+    # 70 clouds of 512 points: more than one CPU chunk.
+    many = human_like_clouds(70, seed=9)
+    idx = farthest_point_sample(torch.tensor(many, dtype=torch.float32), 16).numpy()
+    for b in range(len(many)):
+        assert idx[b].tolist() == _naive_fps(many[b].astype(np.float32).astype(np.float64), 16)
 
 
 def test_fps_seeded_start():

@@ -26,6 +26,8 @@ from torch import nn
 # Work size (centres x points) per chunk of clouds for the ball query on CPU: the
 # distance matrix then stays in cache, which made it about 3x faster than one pass.
 _CPU_CHUNK_ELEMENTS = 1 << 20
+# torch runs an element-wise op on one thread below this many elements.
+_SERIAL_GRAIN = 32768
 # Rows of grouped activations per chunk in CPU inference (see SetAbstraction).
 _CPU_EVAL_ROWS = 1 << 13
 
@@ -68,6 +70,26 @@ def max_pool_relu(x: torch.Tensor, dim: int) -> torch.Tensor:
     return x.amax(dim).relu_()
 
 
+def _fps_chunk(xyz: torch.Tensor, npoint: int, far: torch.Tensor) -> torch.Tensor:
+    b, n, _ = xyz.shape
+    coords = [c.contiguous() for c in xyz.float().unbind(-1)]
+    out = torch.empty(b, npoint, dtype=torch.long, device=xyz.device)
+    dist = torch.full((b, n), float("inf"), device=xyz.device)
+    d = torch.empty(b, n, device=xyz.device)
+    tmp = torch.empty(b, n, device=xyz.device)
+    for i in range(npoint):
+        out[:, i:i + 1] = far
+        # Preallocated buffers and in-place ops: the loop is bound by passes over (B, N).
+        torch.sub(coords[0], coords[0].gather(1, far), out=d)
+        d.mul_(d)
+        for c in coords[1:]:
+            torch.sub(c, c.gather(1, far), out=tmp)
+            d.addcmul_(tmp, tmp)
+        torch.minimum(dist, d, out=dist)
+        far = dist.argmax(-1, keepdim=True)
+    return out
+
+
 def farthest_point_sample(xyz: torch.Tensor, npoint: int,
                           generator: torch.Generator | None = None) -> torch.Tensor:
     """Indices (B, npoint) of farthest point sampling on clouds (B, N, 3).
@@ -76,27 +98,18 @@ def farthest_point_sample(xyz: torch.Tensor, npoint: int,
     """
     b, n, _ = xyz.shape
     with torch.no_grad():
-        coords = [c.contiguous() for c in xyz.float().unbind(-1)]
         if generator is None:
             far = torch.zeros(b, 1, dtype=torch.long, device=xyz.device)
         else:
             far = torch.randint(n, (b, 1), generator=generator,
                                 device=generator.device).to(xyz.device)
-        out = torch.empty(b, npoint, dtype=torch.long, device=xyz.device)
-        dist = torch.full((b, n), float("inf"), device=xyz.device)
-        d = torch.empty(b, n, device=xyz.device)
-        tmp = torch.empty(b, n, device=xyz.device)
-        for i in range(npoint):
-            out[:, i:i + 1] = far
-            # Preallocated buffers and in-place ops: the loop is bound by passes over (B, N).
-            torch.sub(coords[0], coords[0].gather(1, far), out=d)
-            d.mul_(d)
-            for c in coords[1:]:
-                torch.sub(c, c.gather(1, far), out=tmp)
-                d.addcmul_(tmp, tmp)
-            torch.minimum(dist, d, out=dist)
-            far = dist.argmax(-1, keepdim=True)
-    return out
+        if xyz.is_cuda:
+            return _fps_chunk(xyz, npoint, far)
+        # On CPU, clouds in chunks below torch's parallel grain (32768 elements), so each
+        # of the ~10 * npoint small ops runs on one thread: with a second thread, every op
+        # ended in a barrier that stalled whenever the other core was busy (up to 10x).
+        step = max(1, (_SERIAL_GRAIN - 1) // n)
+        return torch.cat([_fps_chunk(xyz[i:i + step], npoint, far[i:i + step]) for i in range(0, b, step)])
 
 
 def _ball_query_chunk(xyz_t: torch.Tensor, centres: torch.Tensor, radius2: float,
