@@ -10,11 +10,13 @@ motions:
   style:
     walking: {turning: [-40.0, 40.0]}
 subjects: {count: 4, betas_std: 1.5}
-train: {sequences: 8, frames: 32}
-test: {sequences: 4, frames: 32}
+train: {sequences: 12, frames: 48}
+test: {sequences: 6, frames: 48}
 scene:
   mount: {heights: [4.9, 5.7], tilt_deg: [8.0, 12.0]}
-  placement: {distance: table}
+  # Initial facing within ±90° of the sensor: from one side at 12-28 m a body facing away
+  # scans much like one facing the sensor, an ambiguity a model this small cannot settle.
+  placement: {distance: table, heading_deg: [-90.0, 90.0]}
 crop: {rule: ideal}
 empty_frames: skip
 output: {hdf5: true, release: false, summary: true, summary_scans: 4}
