@@ -15,6 +15,10 @@ the loss (full models) or a mean-square of the features (encoders), without the
 optimiser step. Each malloc/precision variant runs in a fresh process, since the
 glibc settings MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=100000000000 (performance.md)
 only apply from process start. The goal: inference >= 50 frames/s on 2 cores.
+
+On a shared machine, OpenMP threads stall at every op's barrier while the other core
+runs someone else's work; frames per CPU second (one thread) and --procs 2 with one
+thread each are the figures that survive that.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -78,7 +83,7 @@ def _clouds(seed: int = 0):
     return np.stack(frames).reshape(B, T, N, 3)
 
 
-def measure(bf16: bool, threads: int, min_time: float, rows: list[str]) -> dict:
+def measure(bf16: bool, threads: int, min_time: float, rows: list[str], backward: bool) -> dict:
     import torch
 
     from motions.body import load_body_model
@@ -132,24 +137,40 @@ def measure(bf16: bool, threads: int, min_time: float, rows: list[str]) -> dict:
 
         model.eval()
         res = {"fwd": _rates(forward, min_time)}
-        model.train()
-        res["fwd_bwd"] = _rates(forward_backward, min_time)
+        if backward:
+            model.train()
+            res["fwd_bwd"] = _rates(forward_backward, min_time)
         out[name] = res
+    # Peak resident memory of this process (KiB on Linux).
+    out["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
     return out
 
 
-def _child(args: argparse.Namespace, bf16: bool, tuned: bool) -> dict:
+def _children(args: argparse.Namespace, bf16: bool, tuned: bool) -> dict:
+    """Run `args.procs` measuring processes at once; their frame rates add up."""
     cmd = [sys.executable, __file__, "--child", str(int(bf16)), "--threads", str(args.threads),
-           "--min-time", str(args.min_time), "--rows", *args.rows]
+           "--min-time", str(args.min_time), "--rows", *args.rows] + (["--forward-only"] if args.forward_only else [])
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     for k in TUNED_MALLOC:
         env.pop(k, None)
     if tuned:
         env.update(TUNED_MALLOC)
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
-    if res.returncode:
-        raise SystemExit(f"benchmark child failed:\n{res.stderr}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+             for _ in range(args.procs)]
+    results = []
+    for p in procs:
+        stdout, stderr = p.communicate()
+        if p.returncode:
+            raise SystemExit(f"benchmark child failed (exit {p.returncode}; -9 is usually the "
+                             f"out-of-memory killer):\n{stderr}")
+        results.append(json.loads(stdout.strip().splitlines()[-1]))
+    total = results[0]
+    total["peak_rss_gib"] = [r["peak_rss_gib"] for r in results]
+    for r in results[1:]:
+        for name in args.rows:
+            for k, v in r[name].items():
+                total[name][k] = [a + b for a, b in zip(total[name][k], v)]
+    return total
 
 
 ROWS = ("pointnet", "pointnet2", "sampling", "gru_only", "lidarcap")
@@ -159,13 +180,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     ap.add_argument("--min-time", type=float, default=4.0, help="seconds per measurement (default 4)")
+    ap.add_argument("--procs", type=int, default=1,
+                    help="measuring processes run at once, rates summed (e.g. --threads 1 --procs 2: "
+                         "two cores without OpenMP; the rows run in step only roughly)")
     ap.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="what to time")
     ap.add_argument("--variants", nargs="+", default=["default", "malloc", "malloc+bf16"],
                     choices=["default", "malloc", "bf16", "malloc+bf16"])
+    ap.add_argument("--forward-only", action="store_true", help="skip forward+backward (less memory)")
     ap.add_argument("--child", type=int, choices=[0, 1], help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
-        print(json.dumps(measure(bool(args.child), args.threads, args.min_time, args.rows)))
+        print(json.dumps(measure(bool(args.child), args.threads, args.min_time, args.rows,
+                                 not args.forward_only)))
         return
     if "pointnet" not in args.rows:
         args.rows = ["pointnet", *args.rows]   # the baseline of every ratio
@@ -173,10 +199,11 @@ def main() -> None:
     import torch
 
     load0 = os.getloadavg()[0]
-    print(f"LiDARCap model, {B} x {T} frames x {N} points per call, {args.threads} threads, "
+    print(f"LiDARCap model, {B} x {T} frames x {N} points per call, {args.procs} process(es) x "
+          f"{args.threads} thread(s), "
           f"torch {torch.__version__}, load average {load0:.2f} at start")
     for variant in args.variants:
-        r = _child(args, bf16="bf16" in variant, tuned="malloc" in variant)
+        r = _children(args, bf16="bf16" in variant, tuned="malloc" in variant)
         base = r["pointnet"]
         print(f"\n[{variant}] frames per wall second (x the PointNet baseline of this run); "
               f"frames per CPU second in brackets")
@@ -187,6 +214,7 @@ def main() -> None:
                 v = r[name].get(k)
                 cells.append("-" if v is None else f"{v[0]:7.1f} ({v[0] / base[k][0]:5.2f}x) [{v[1]:7.1f}]")
             print(f"  {name:10s} {cells[0]:>30s} {cells[1]:>30s}")
+        print(f"  peak memory per process: {', '.join(f'{g:.1f}' for g in r['peak_rss_gib'])} GiB")
         if "lidarcap" in r:
             fps = r["lidarcap"]["fwd"][0]
             verdict = "meets" if fps >= GOAL_FPS else "misses"

@@ -15,7 +15,10 @@ official LiDARCap encoder:
 
 Features are channel-last, (B, N, C), so a 1x1 convolution is an `nn.Linear`
 on the last axis (the same weights as Conv2d(k=1) with its (out, in) matrix);
-that is the faster layout on CPU.
+that is the faster layout on CPU. Exact reformulations for speed (tested against
+the plain computation): the first layer is applied per point before grouping,
+the last ReLU after the max-pool, and at inference each BatchNorm is folded into
+its Linear and the grouped activations are processed a few clouds at a time.
 """
 
 from __future__ import annotations
