@@ -52,6 +52,9 @@ class TrainConfig:
     best_on: str = field(default="val_loss", metadata=choice("val_loss", "val_mpjpe"))
     save_every: int = field(default=1, metadata=rng(1, 100000))
     progress: bool = True
+    # CPU threads for torch (0: torch's default, one per core). With other processes on
+    # the same cores, 1 thread per process avoids OpenMP threads waiting on each other.
+    threads: int = field(default=0, metadata=rng(0, 1024))
     # glibc malloc tuning (no trimming, no mmap for large blocks): halves CPU step time
     # by avoiding page faults on the large per-step activations (performance.md).
     tune_malloc: bool = True
@@ -62,8 +65,8 @@ class TrainConfig:
 
 
 # Settings that may change between a run and its resumption without changing results.
-RESUMABLE_CHANGES = ("epochs", "device", "progress", "data.num_workers", "log_format", "save_every",
-                     "checkpoint_dir")
+RESUMABLE_CHANGES = ("epochs", "device", "progress", "threads", "data.num_workers", "log_format",
+                     "save_every", "checkpoint_dir")
 
 
 def load_train_config(path: str | Path, overrides: dict | None = None) -> TrainConfig:

@@ -343,7 +343,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
     device = resolve_device(cfg.device, dist)
     if device.type == "cuda":
         torch.cuda.set_device(device)
-    elif dist.active:
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    elif dist.active and device.type == "cpu":
         # Processes sharing one machine's cores: split them instead of oversubscribing.
         local = int(os.environ.get("LOCAL_WORLD_SIZE", dist.world))
         torch.set_num_threads(max(1, (os.cpu_count() or 1) // local))

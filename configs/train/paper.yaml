@@ -16,6 +16,23 @@ data:
     dropout_min_keep: 50
     jitter_sigma: 0.01
     jitter_clip: 0.05
+model:                      # the defaults, written out (lidarcap.md §3)
+  encoder: pointnet2
+  temporal: stgcn           # gru_only: the "w/o ST-GCN" ablation
+  sa1: {npoint: 256, radius: 0.2, nsample: 32, mlp: [64, 64, 128]}
+  sa2: {npoint: 128, radius: 0.4, nsample: 32, mlp: [128, 128, 256]}
+  global_mlp: [256, 512, 1024]
+  gru_hidden: 1024
+  gru_layers: 2
+  dropout: 0.5
+  stgcn_channels: [256, 128, 64]
+  stgcn_temporal_kernel: 5
+  stgcn_dropout: 0.5
+loss:
+  w_rot: 1.0
+  w_smpl_joints: 1.0
+  w_joints: 1.0
+  smpl_joint_loss: true     # false: the "w/o SMPL-joint loss" ablation
 optim:
   lr: 1.0e-4
   weight_decay: 1.0e-4

@@ -1,5 +1,9 @@
 # A small LiDARCap that trains on two CPU cores in a few minutes and clearly learns
-# (tests/test_tiny_training.py): 64 points per frame, narrow layers, a higher lr.
+# (tests/test_tiny_training.py: held-out MPJPE about half the mean-pose baseline after
+# 50 epochs of ~170 windows). Same architecture as the paper, narrower: 64 points per
+# frame, 32/16 centres with 8 neighbours, a 256-d frame feature, a 128-unit biGRU and
+# ST-GCN blocks of 64/32/32 channels. A higher lr with a faster plateau decay
+# (factor 0.7, threshold 2 %) settles it within the short run.
 # Point data.train / data.val at small simulated splits (`lidarcap simulate`).
 data:
   train: [runs/simulate/tiny/lidarcap_train.hdf5]
@@ -15,8 +19,8 @@ data:
     jitter_sigma: 0.005
     jitter_clip: 0.02
 model:
-  sa1: {npoint: 32, radius: 0.25, nsample: 16, mlp: [32, 32, 64]}
-  sa2: {npoint: 16, radius: 0.5, nsample: 16, mlp: [64, 64, 128]}
+  sa1: {npoint: 32, radius: 0.25, nsample: 8, mlp: [32, 32, 64]}
+  sa2: {npoint: 16, radius: 0.5, nsample: 8, mlp: [64, 64, 128]}
   global_mlp: [128, 256]
   gru_hidden: 128
   gru_layers: 2
@@ -24,10 +28,12 @@ model:
   stgcn_channels: [64, 32, 32]
   stgcn_dropout: 0.1
 optim:
-  lr: 1.0e-3
+  lr: 1.5e-3
+  plateau_factor: 0.7
+  plateau_threshold: 0.02
 batch_size: 8
 eval_batch_size: 16
-epochs: 30
+epochs: 50
 seed: 0
 device: auto
 body: free

@@ -1,0 +1,100 @@
+"""configs/train/tiny.yaml learns: held-out loss and MPJPE fall well below a mean-pose baseline.
+
+The data are built here with the layout writer: the free body plays clips of the
+built-in motion library (random kinds, styles and speeds) at 12-28 m, starting to
+face the sensor ± 90° (a half-body scan of a person facing away is front/back
+ambiguous, a question this small a run cannot settle); each frame keeps 80-250
+of the sensor-facing vertices plus 1 cm noise. Held-out sequences come from other
+seeds: other motion styles, placements and headings.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from motions.body import load_body_model
+from motions.library import list_kinds
+from tests.train_fixtures import write_synthetic_split
+from train import loop
+from train.body_layer import SkeletonJoints
+from train.config import load_train_config
+from train.data import WindowDataset
+from train.evaluate import evaluate_checkpoint
+from train.losses import lidarcap_loss
+
+ROOT = Path(__file__).resolve().parents[1]
+KINDS = tuple(k for k in list_kinds() if not k.startswith("cmu:"))
+
+
+def chordal_mean(rotmats: np.ndarray) -> np.ndarray:
+    """(F, J, 3, 3) → (J, 3, 3): the rotation nearest the mean matrix, per joint."""
+    u, _, vt = np.linalg.svd(rotmats.mean(0))
+    d = np.sign(np.linalg.det(u @ vt))
+    u[..., :, 2] *= d[..., None]
+    return u @ vt
+
+
+@pytest.mark.slow
+def test_tiny_config_learns(tmp_path):
+    body = load_body_model("free")
+    train = write_synthetic_split(tmp_path / "train.hdf5", body, n_seq=40, seed=11, frames=(40, 80),
+                                  kinds=KINDS, facing_spread_deg=90.0)
+    test = write_synthetic_split(tmp_path / "test.hdf5", body, n_seq=8, seed=12, frames=(40, 80),
+                                 kinds=KINDS, facing_spread_deg=90.0, first_seq_id=1000)
+    cfg = load_train_config(ROOT / "configs" / "train" / "tiny.yaml", {
+        "data.train": [str(train)], "data.val": [], "body": "free",
+        "checkpoint_dir": str(tmp_path / "run"), "progress": False,
+        # The test machines share two cores between several jobs; one thread is then
+        # several times faster than two waiting on each other.
+        "threads": 1})
+    result = loop.train(cfg)
+    hist = [r["train_loss"] for r in result.history]
+    assert min(hist[-5:]) < 0.35 * hist[0]
+
+    # The mean-pose baseline: the training set's mean rotation per joint (the root's
+    # included) and mean joints, i.e. a model that ignores its input.
+    tr = WindowDataset([train], cfg.data)
+    te = WindowDataset([test], cfg.data)
+    rot_train = np.concatenate([tr[i]["rotmats"].numpy() for i in range(len(tr))])
+    joints_train = np.concatenate([s.joints[s.valid] for s in tr.splits])
+    mean_rot = torch.as_tensor(chordal_mean(rot_train), dtype=torch.float32)
+    mean_joints = torch.as_tensor(joints_train.mean(0), dtype=torch.float32)
+    layer = SkeletonJoints(body)
+
+    model = result.model.eval()
+    model_loss, base_loss, base_err, n_frames = 0.0, 0.0, 0.0, 0
+    for i in range(len(te)):
+        item = {k: v[None] for k, v in te[i].items()}
+        with torch.no_grad():
+            out = model(item["points"])
+        model_loss += float(lidarcap_loss(cfg.loss, out, item)[0])
+        rot = mean_rot.expand(1, 16, 24, 3, 3)
+        base = {"rotmats": rot, "joints": layer(rot.reshape(16, 24, 3, 3))[1].reshape(1, 16, 24, 3),
+                "joints_stage1": mean_joints.expand(1, 16, 24, 3)}
+        base_loss += float(lidarcap_loss(cfg.loss, base, item)[0])
+        gt = item["joints"][0][item["valid"][0]]
+        gt = gt - gt[:, :1]
+        mj = mean_joints - mean_joints[:1]
+        base_err += float((gt - mj).norm(dim=-1).mean(-1).sum())
+        n_frames += len(gt)
+    assert model_loss < 0.6 * base_loss   # measured 0.46; rotation twists stay hard to see
+
+    report = evaluate_checkpoint(tmp_path / "run" / "last.pt", [test], tmp_path / "eval", progress=False)
+    ours = report.metrics["unpadded"]["mpjpe"]
+    # The same protocol for the constant mean pose, and the plain mean-joints error.
+    from train.metrics import evaluate_poses
+    from train.rotations import rotmats_to_pose
+
+    mean_pose = rotmats_to_pose(mean_rot[None]).numpy().repeat(report.metrics["frames"], 0)
+    gt_pose = np.load(tmp_path / "eval" / "predictions.npz")["gt_pose"]
+    valid = np.load(tmp_path / "eval" / "predictions.npz")["valid"]
+    base_official = evaluate_poses(mean_pose[valid], gt_pose[valid], body)["mpjpe"]
+    base_plain = 1000 * base_err / n_frames
+    print(f"held-out MPJPE {ours:.1f} mm; mean pose {base_official:.1f} mm (protocol), "
+          f"mean joints {base_plain:.1f} mm; loss {model_loss / len(te):.4f} vs {base_loss / len(te):.4f}")
+    assert ours < 0.65 * min(base_official, base_plain)   # measured 0.54 (101 vs 186 mm)
+    assert report.metrics["unpadded"]["pck_0.5"] > 0.8
