@@ -47,6 +47,7 @@ def measure(device_name: str, amp: bool, tune: bool, threads: int, min_time: flo
     import torch
 
     from motions.body import load_body_model
+    from train.body_layer import SkeletonJoints
     from train.loop import autocast, tune_glibc_malloc
     from train.losses import LossConfig, lidarcap_loss
     from train.model import LiDARCap, LiDARCapConfig
@@ -55,7 +56,7 @@ def measure(device_name: str, amp: bool, tune: bool, threads: int, min_time: flo
     tuned = tune_glibc_malloc() if tune else False
     device = torch.device(device_name)
     torch.manual_seed(0)
-    model = LiDARCap(LiDARCapConfig(), load_body_model(body).torch_module()).to(device)
+    model = LiDARCap(LiDARCapConfig(), SkeletonJoints(load_body_model(body))).to(device)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     out: dict = {"device": device_name, "amp": amp, "malloc_tuned": tuned, "threads": threads}
 
@@ -122,7 +123,12 @@ def main() -> None:
         variants += [("cuda fp32", "cuda", False, True), ("cuda fp16", "cuda", True, True)]
     print(f"LiDARCap paper config, T={T} x {N} points, {args.threads} CPU threads, torch {torch.__version__}"
           + (f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU"))
+    # Other processes on the same cores slow multi-threaded torch down a lot: say how busy
+    # the machine was, so that figures from a shared machine are read as such.
+    load0 = os.getloadavg()[0]
     rows = [(name, _child(args, dev, amp, tune)) for name, dev, amp, tune in variants]
+    print(f"load average (1 min) {load0:.2f} at the start, {os.getloadavg()[0]:.2f} at the end, "
+          f"{os.cpu_count()} CPUs")
     base = rows[0][1]
     keys = ("infer_b1_fps", "infer_b8_fps", "train_b8_fps")
     print(f"{'variant':12s} " + " ".join(f"{k:>22s}" for k in keys))
