@@ -41,7 +41,7 @@ import torch
 from lidarcap.config import ConfigError, choice, rng
 from lidarcap.errors import InputError
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from simulate.layout import NUM_POINTS, OFFICIAL_KEYS, SEQ_LEN, fix_points_num, read_split
+from simulate.layout import NUM_POINTS, SEQ_LEN, fix_points_num, read_split
 
 # Per-frame extras the dataset uses when a split file has them.
 _EXTRAS = ("seq_id", "frame_id", "is_pad", "distance", "has_labels")

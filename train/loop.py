@@ -150,6 +150,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
     try:
+        # Not weights-only: the RNG states are numpy/Python objects. Load only trusted files.
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises many types for a corrupt or foreign file
         raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
@@ -449,7 +450,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
                 values = [float(total.detach()) * b] + [float(v.detach()) * b for v in parts.values()] + [b]
                 reduced = _all_sum(values, dist, device)
                 if not all(math.isfinite(v) for v in reduced):
-                    raise TrainingDiverged(_diverged_message(epoch, step, total, parts, last_path))
+                    raise TrainingDiverged(_diverged_message(epoch, step, total, parts, last_path, cfg.amp))
                 optimizer.zero_grad(set_to_none=True)
                 scaler.scale(total).backward()
                 if cfg.optim.grad_clip > 0:
@@ -470,7 +471,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, init_from: str | Path | Non
             # Stepped on the training loss, as the official code does.
             scheduler.step(row["train_loss"])
             if not all(torch.isfinite(p).all() for p in model.parameters()):
-                raise TrainingDiverged(_diverged_message(epoch, None, None, {}, last_path))
+                raise TrainingDiverged(_diverged_message(epoch, None, None, {}, last_path, cfg.amp))
             if val_loader is not None:
                 val = evaluate_loss(unwrap(model), val_loader, cfg, device, loss_fn)
                 row.update({f"val_{k}": v for k, v in val.items()})
@@ -525,13 +526,13 @@ def _gather_rng(dist: DistInfo) -> list[dict[str, Any]]:
     return states
 
 
-def _diverged_message(epoch: int, step: int | None, total, parts: dict, last: Path) -> str:
+def _diverged_message(epoch: int, step: int | None, total, parts: dict, last: Path, amp: bool) -> str:
     where = f"epoch {epoch + 1}" + ("" if step is None else f", step {step + 1}")
     what = "a parameter became NaN or inf" if total is None else (
         f"the loss is {float(total.detach())} ({', '.join(f'{k}={float(v.detach()):.4g}' for k, v in parts.items())})")
     kept = f"the last good checkpoint {last} is kept" if last.is_file() else "no checkpoint was written yet"
-    return (f"training stopped at {where}: {what}; {kept}. Try a lower optim.lr, optim.grad_clip > 0 "
-            f"or amp: false")
+    hint = "a lower optim.lr, optim.grad_clip > 0" + (" or amp: false" if amp else "")
+    return f"training stopped at {where}: {what}; {kept}. Try {hint}"
 
 
 # ---------------------------------------------------------------------------
