@@ -54,7 +54,9 @@ def metric_vs_distance(evals: list[dict], path: str | Path, metric: str = "mpjpe
         bins = [b for b in ev["unpadded"].get("bins", []) if b["n_frames"] > 0]
         if not bins:
             continue
-        centres = [0.5 * (b["lo"] + b["hi"]) for b in bins]
+        # Open end bins (below the first edge, above the last) sit half a 3 m bin beyond it.
+        centres = [b["hi"] - 1.5 if b["lo"] <= 0 else b["lo"] + 1.5 if b["hi"] is None
+                   else 0.5 * (b["lo"] + b["hi"]) for b in bins]
         ax.plot(centres, [b[metric] for b in bins], "o-", label=ev["name"])
     ax.set_xlabel("distance to the sensor (m)")
     ax.set_ylabel(f"{metric.upper().replace('_', '-')} (mm)")
