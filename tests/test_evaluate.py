@@ -51,6 +51,7 @@ def test_evaluate_outputs_and_official_numbers(run):
     with h5py.File(test) as h5:
         n_frames, n_pad = len(h5["pose"]), int(h5["is_pad"][()].sum())
     assert report["frames"] == n_frames and report["padded_frames"] == n_pad and n_pad > 0
+    assert report["joints"] == "regressed"   # the official protocol by default
     assert report["official"]["n_frames"] == n_frames and report["unpadded"]["n_frames"] == n_frames - n_pad
 
     # Predictions are the model's own outputs on the windows, in order.

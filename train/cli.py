@@ -51,7 +51,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     report = evaluate_checkpoint(args.checkpoint, args.data, args.out, normalize=args.normalize,
                                  body=args.body, device=args.device, batch_size=args.batch_size,
-                                 amp=args.amp, progress=not args.quiet)
+                                 amp=args.amp, progress=not args.quiet, joints=args.joints)
     print(report.table)
     print(f"wrote {', '.join(str(p) for p in report.files)}")
     return 0
@@ -90,6 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="input normalisation (default: the checkpoint's)")
     p.add_argument("--body", default=None,
                    help="body model for the metrics: 'free' or an SMPL .pkl/.npz (default: the checkpoint's)")
+    p.add_argument("--joints", choices=["regressed", "skeleton"], default="regressed",
+                   help="scored joints: J_regressor @ posed vertices (official) or the posed skeleton")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     p.add_argument("--batch-size", type=int, default=16, help="windows per forward pass")
     p.add_argument("--amp", action="store_true", help="mixed precision (bf16 on CPU, fp16 on CUDA)")

@@ -90,7 +90,10 @@ def plot_per_distance(bins: list[dict], title: str) -> bytes:
 
 def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out: str | Path, *,
                         normalize: str | None = None, body: str | None = None, device: str = "auto",
-                        batch_size: int = 16, amp: bool = False, progress: bool = True) -> EvalReport:
+                        batch_size: int = 16, amp: bool = False, progress: bool = True,
+                        joints: str = "regressed") -> EvalReport:
+    """`joints`: 'regressed' (J_regressor @ posed vertices, the official protocol) or
+    'skeleton' (the body's posed skeleton joints, as this project's simulator labels)."""
     import torch
 
     from motions.body import load_body_model
@@ -118,15 +121,16 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out:
     # The official numbers include the end-padding frames (lidarcap.md §1.4); the
     # second set leaves them out, so repeated frames do not flatter the accel error.
     has_dist = bool(np.all(np.isfinite(dist_np)))
-    official = evaluate_poses(pred_pose, gt, metrics_body, distances=dist_np if has_dist else None)
+    official = evaluate_poses(pred_pose, gt, metrics_body, distances=dist_np if has_dist else None,
+                              joints=joints)
     unpadded = evaluate_poses(pred_pose[valid_np], gt[valid_np], metrics_body,
-                              distances=dist_np[valid_np] if has_dist else None)
+                              distances=dist_np[valid_np] if has_dist else None, joints=joints)
 
     out = Path(out)
     label = f"LiDARCap ({Path(checkpoint).name}, input − {data_cfg.normalize})"
     report = {
         "checkpoint": str(checkpoint), "data": [str(p) for p in data], "normalize": data_cfg.normalize,
-        "body": metrics_body.name, "windows": len(ds), "frames": int(len(gt)),
+        "body": metrics_body.name, "joints": joints, "windows": len(ds), "frames": int(len(gt)),
         "padded_frames": int((~valid_np).sum()), "official": official, "unpadded": unpadded,
         "config": to_dict(cfg),
     }
@@ -134,7 +138,8 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out:
     files = [out / "metrics.json", out / "metrics.md", out / "per_distance.png", out / "predictions.npz"]
     write_text(files[0], json.dumps(report, indent=2) + "\n")
     notes = (f"{len(gt)} frames ({int((~valid_np).sum())} of them end padding) in {len(ds)} windows of "
-             f"{', '.join(str(p) for p in data)}; body '{metrics_body.name}', β = 0, root-aligned.")
+             f"{', '.join(str(p) for p in data)}; body '{metrics_body.name}', β = 0, {joints} joints, "
+             f"root-aligned.")
     write_text(files[1], f"# {label}\n\n{table}\n{notes}\n")
     bins = [b for b in unpadded.get("bins", []) if b["n_frames"] > 0]
     write_bytes(files[2], plot_per_distance(bins, label) if bins else plot_per_distance(

@@ -128,7 +128,11 @@ def build_model(cfg: TrainConfig) -> nn.Module:
     from train.body_layer import SkeletonJoints
     from train.model import LiDARCap
 
-    return LiDARCap(cfg.model, SkeletonJoints(load_body_model(cfg.body)))
+    body = load_body_model(cfg.body)
+    # Skeleton joints need no vertices: skip the skinning. Regressed joints (the official
+    # get_full_joints) are J_regressor @ posed vertices and need the whole body.
+    layer = SkeletonJoints(body) if cfg.model.body_joints == "skeleton" else body.torch_module()
+    return LiDARCap(cfg.model, layer)
 
 
 def compute_loss(cfg: TrainConfig, out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]):
