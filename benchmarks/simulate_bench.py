@@ -9,10 +9,16 @@ Figures, all measured in this run on the same frames:
   body is available;
 - full frame: the baseline of a trimesh/embreex scene built per frame and every ray
   of the frame cast with `intersects_location`;
+- mujoco-lidar: the `mujoco-lidar` package's CPU backend (MuJoCo's `mj_multiRay`) on
+  the same mesh and pattern, when installed. Not a project dependency: install it into
+  the benchmark's environment with `pip install --no-deps mujoco-lidar` (its other
+  requirements, pynput among them, serve only its viewers). MuJoCo builds a mesh's BVH
+  when it compiles the model, so a moving body costs a compile per frame; the cast
+  alone is reported too;
 - points per person against distance.
 
-Sections are functions returning dicts; the end-to-end dataset figure (placement,
-cropping, writing) is to be added next to `bench_scan`.
+Sections are functions returning dicts. The end-to-end dataset figure (placement,
+skinning, cropping, writing, worker processes) is benchmarks/dataset_bench.py's.
 The last line is `frames_per_s=<x> speedup_vs_full_frame=<y>`: x is the scan path
 with noise on, one process, wall clock; y its ratio to the full-frame baseline.
 On a shared machine compare cpu_frames_per_s as well.
@@ -229,6 +235,40 @@ def bench_full_frame(sensor, faces, keys, frames: int) -> dict:
     return {"frames_per_s": frames / dt, "ms_per_frame": 1000 * dt / frames, "rays": len(o), "points": counts}
 
 
+def bench_mujoco_lidar(sensor, faces, keys, frames: int) -> dict | None:
+    """mujoco-lidar's CPU backend on every ray of the frame; None when it is not installed."""
+    try:
+        import mujoco
+        from mujoco_lidar.core_cpu.mjlidar_cpu import MjLidarCPU
+    except ImportError:
+        return None
+    from simulate.raycast import frame_rays
+
+    dirs = frame_rays(sensor).dirs
+    theta, phi = np.arctan2(dirs[:, 1], dirs[:, 0]), np.arcsin(np.clip(dirs[:, 2], -1.0, 1.0))
+    flat_faces = faces.reshape(-1).tolist()
+    compile_s = cast_s = 0.0
+    counts = []
+    for k in range(frames):
+        v = 0.5 * (keys[k, 0] + keys[k, 1])
+        t0 = time.perf_counter()
+        spec = mujoco.MjSpec()
+        spec.add_mesh(name="body", uservert=v.reshape(-1).astype(np.float64).tolist(), userface=flat_faces)
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="body")
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        lidar = MjLidarCPU(model, cutoff_dist=sensor.max_range_m)
+        lidar.update(data)
+        t1 = time.perf_counter()
+        lidar.trace_rays(sensor.lidar_to_sensor_matrix, theta, phi)
+        t2 = time.perf_counter()
+        compile_s, cast_s = compile_s + t1 - t0, cast_s + t2 - t1
+        counts.append(int((lidar.get_distances() > 0).sum()))
+    return {"frames_per_s": frames / (compile_s + cast_s), "cast_only_frames_per_s": frames / cast_s,
+            "compile_ms": 1000 * compile_s / frames, "rays": len(dirs), "points": counts}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a short run (under 30 s)")
@@ -277,6 +317,15 @@ def main() -> None:
     print(f"full frame (trimesh/embreex rebuilt per frame, {full['rays']} rays): "
           f"frames_per_s={full['frames_per_s']:.1f} ms_per_frame={full['ms_per_frame']:.1f} "
           f"points={int(np.mean(full['points']))}")
+    mjl = bench_mujoco_lidar(sensor, faces, keys, n_full)
+    if mjl is None:
+        print("mujoco-lidar: not installed (pip install --no-deps mujoco-lidar), skipped")
+    else:
+        print(f"mujoco-lidar cpu (mj_multiRay, {mjl['rays']} rays, model compiled per frame): "
+              f"frames_per_s={mjl['frames_per_s']:.1f} compile_ms={mjl['compile_ms']:.1f} "
+              f"cast_only_frames_per_s={mjl['cast_only_frames_per_s']:.1f} points={int(np.mean(mjl['points']))}; "
+              f"ours/mujoco-lidar={frames_per_s / mjl['frames_per_s']:.0f}x "
+              f"(vs its cast alone {frames_per_s / mjl['cast_only_frames_per_s']:.0f}x)")
     print(f"frames_per_s={frames_per_s:.1f} speedup_vs_full_frame={frames_per_s / full['frames_per_s']:.1f}")
 
 
