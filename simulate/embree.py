@@ -12,6 +12,13 @@ Choices measured on the 2-core machine (benchmarks/simulate_bench.py):
 - Rays are traced 16 at a time with `rtcIntersect16` (Embree 4 has no stream
   API): about 12x the rays/s of a ctypes loop over `rtcIntersect1`. Packets are
   laid out in one numpy buffer, so the only per-packet Python work is one call.
+  (rtcIntersect8/4 for a short last packet were slower: a call costs more than
+  the idle lanes; RTC_RAY_QUERY_FLAG_COHERENT changed nothing.)
+- A culled frame casts ~100 rays, where the fixed cost of a query is as large as
+  the traversal. Per batch size the views, gather indices and ctypes arguments
+  are built once, so a query is two staging copies, one copy into the packets,
+  one ctypes call per packet and one gather of t/geomID/primID (plus one masked
+  copy for a finite tfar): ~1 us per numpy call on this machine.
 - `compact=True` sets RTC_SCENE_FLAG_COMPACT: leaves index the shared vertex buffer
   instead of holding copies of the triangles, so a refit only recomputes bounds
   (0.11 ms instead of 0.37 ms for the 27k-face free body) but traversal is ~35 %
@@ -49,6 +56,11 @@ _ROWS = 24
 _PACKET_BYTES = _ROWS * _LANES * 4
 _ORG, _TNEAR, _DIR, _TFAR, _MASK = 0, 3, 4, 8, 9
 _PRIM, _GEOM = 17, 18
+# What a miss reads as in the uint32 rows tfar and geomID: float32 inf and INVALID_ID.
+_INF_BITS = np.float32(np.inf).view(np.uint32)
+_MISS_BITS = np.array([[_INF_BITS], [0xFFFFFFFF]], np.uint32)
+# Cached query plans (one per batch size) before the cache is cleared.
+_MAX_PLANS = 512
 # RTCRayHit (single ray): 48-byte ray + hit (Ng, u, v, primID, geomID, instID...);
 # geomID is word 18 (12 ray words + Ng, u, v + primID).
 _RAYHIT1_FLOATS = 32
@@ -107,6 +119,17 @@ def _lib() -> ctypes.CDLL:
     return lib
 
 
+@lru_cache(maxsize=1)
+def _intersect16() -> ctypes._CFuncPtr:
+    """rtcIntersect16 for the per-packet calls, the ctypes call with the least overhead
+    (0.25 us instead of 0.38 us): no argtypes, as it gets prebuilt c_void_p objects,
+    and through PyDLL, which keeps the GIL instead of releasing and retaking it
+    around a call of a microsecond."""
+    fn = ctypes.PyDLL(_lib()._name)["rtcIntersect16"]
+    fn.restype = None
+    return fn
+
+
 def _aligned_empty(nbytes: int, align: int = 64) -> np.ndarray:
     """A uint8 array of `nbytes` whose data pointer is `align`-byte aligned."""
     raw = np.empty(nbytes + align, dtype=np.uint8)
@@ -159,7 +182,10 @@ class Scene:
         # _valid[k] enables the first k lanes of a packet (-1 = active lane).
         self._valid = _aligned_empty((_LANES + 1) * _LANES * 4).view(np.int32).reshape(_LANES + 1, _LANES)
         self._valid[:] = np.where(np.arange(_LANES)[None, :] < np.arange(_LANES + 1)[:, None], -1, 0)
-        self._valid_ptrs = [self._valid.ctypes.data + 4 * _LANES * k for k in range(_LANES + 1)]
+        self._valid_args = [ctypes.c_void_p(self._valid.ctypes.data + 4 * _LANES * k)
+                            for k in range(_LANES + 1)]
+        self._intersect16 = _intersect16()
+        self._scene_arg = ctypes.c_void_p(self.handle)
         self._packets = _aligned_empty(0)
         self._reserve(64)
         self._dirty = True
@@ -220,58 +246,78 @@ class Scene:
             self._dirty = False
 
     def _reserve(self, npk: int) -> None:
-        """Room for `npk` packets. Input-only fields (time, mask, id, flags) are set once."""
+        """Room for `npk` packets."""
         have = len(self._packets) // _PACKET_BYTES
         if have >= npk:
             return
         have = max(npk, 2 * have)
         self._packets = _aligned_empty(have * _PACKET_BYTES)
-        self._packets_addr = self._packets.ctypes.data
-        self._f = self._packets.view(np.float32).reshape(have, _ROWS, _LANES)
-        self._u = self._packets.view(np.uint32).reshape(have, _ROWS, _LANES)
-        self._f[:] = 0.0
-        self._u[:, _MASK] = INVALID_ID
-        # Row-major staging of org_x..tfar (9 ray fields, tnear, time and tfar included) per
-        # ray, so one strided copy fills every per-call field of the packets.
-        self._stage = np.zeros((have * _LANES, _TFAR + 1), np.float32)
-        self._stage_span = (0.0, 0.0)
+        self._packets_u = self._packets.view(np.uint32)
+        self._packets_u[:] = 0
+        # Ray-major staging of the packet rows org_x..geomID, so one strided copy per query
+        # resets every field Embree reads or writes: tfar and geomID (INVALID_ID, which a
+        # miss keeps) as well as the origins and directions written here per query.
+        self._stage = np.zeros((have * _LANES, _GEOM + 1), np.float32)
+        self._stage.view(np.uint32)[:, [_MASK, _GEOM]] = INVALID_ID
+        self._stage_span: tuple[float, float] | None = None     # (tnear, tfar) staged
+        base = self._packets.ctypes.data
+        self._packet_args = [ctypes.c_void_p(base + k * _PACKET_BYTES) for k in range(have)]
+        self._plans: dict[int, tuple] = {}
+
+    def _plan(self, n: int) -> tuple:
+        """The views, indices and call arguments of an `n`-ray query, built once per batch
+        size: per query, slicing and pointer conversion cost about as much as the copies."""
+        npk = (n + _LANES - 1) // _LANES
+        self._reserve(npk)
+        if len(self._plans) >= _MAX_PLANS:
+            self._plans.clear()
+        stage = self._stage
+        # Ray i sits in packet i // 16, lane i % 16. Lanes past n hold stale rays: the last
+        # packet's valid mask skips them.
+        ray = np.arange(n)
+        lane = (ray // _LANES) * (_ROWS * _LANES) + ray % _LANES
+        out = lane + _LANES * np.array([[_TFAR], [_GEOM], [_PRIM]])
+        plan = self._plans[n] = (
+            stage[:n, _ORG:_ORG + 3], stage[:n, _DIR:_DIR + 3],
+            self._packets_u.reshape(-1, _ROWS, _LANES)[:npk, :_GEOM + 1],
+            stage.view(np.uint32)[:npk * _LANES].reshape(npk, _LANES, _GEOM + 1).transpose(0, 2, 1),
+            out, self._packet_args[:npk - 1], self._valid_args[n - (npk - 1) * _LANES],
+            self._packet_args[npk - 1])
+        return plan
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray, tnear: float = 0.0,
                   tfar: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """First hits of rays (N,3) along [tnear, tfar], traced in packets of 16.
 
         Returns t (N,) float32 (inf for a miss), geom_id (N,) uint32 (INVALID_ID
-        for a miss) and prim_id (N,) uint32.
+        for a miss) and prim_id (N,) uint32 (0 for a miss).
         """
-        self.commit()
+        if self._dirty:
+            self.commit()
         n = len(origins)
         if n == 0:
             return np.empty(0, np.float32), np.empty(0, np.uint32), np.empty(0, np.uint32)
-        npk = (n + _LANES - 1) // _LANES
-        self._reserve(npk)
-        stage = self._stage
-        stage[:n, _ORG:_ORG + 3] = origins
-        stage[:n, _DIR:_DIR + 3] = dirs
+        plan = self._plans.get(n) or self._plan(n)
+        org, dir_, packets, staged, out, heads, tail_valid, tail = plan
+        org[...] = origins
+        dir_[...] = dirs
         if (tnear, tfar) != self._stage_span:
+            stage = self._stage
             stage[:, _TNEAR], stage[:, _TFAR] = self._stage_span = (tnear, tfar)
-        f, u = self._f[:npk], self._u[:npk]
-        # Ray i sits in packet i // 16, lane i % 16; one strided copy fills org..tfar
-        # (Embree overwrites tfar on a hit). Lanes past n keep stale values: the last
-        # packet's valid mask skips them.
-        f[:, :_TFAR + 1] = stage[:npk * _LANES].reshape(npk, _LANES, _TFAR + 1).transpose(0, 2, 1)
-        fn, scene, base = self._lib.rtcIntersect16, self.handle, self._packets_addr
-        full = self._valid_ptrs[_LANES]
-        for k in range(npk - 1):
-            fn(full, scene, base + k * _PACKET_BYTES, None)
-        fn(self._valid_ptrs[n - (npk - 1) * _LANES], scene, base + (npk - 1) * _PACKET_BYTES, None)
-        # Embree writes tfar and the hit fields only on a hit, so a miss keeps tfar
-        # as set and stale ids. These copies survive the next call reusing the buffer.
-        t = f[:, _TFAR].reshape(-1)[:n]
-        ids = u[:, _PRIM:_GEOM + 1].transpose(1, 0, 2).reshape(2, -1)[:, :n]
-        miss = t >= np.float32(tfar)
-        t[miss] = np.inf
-        ids[1, miss] = INVALID_ID
-        return t, ids[1], ids[0]
+            self._tfar_bits = np.float32(tfar).view(np.uint32)
+            self._finite_tfar = bool(self._tfar_bits != _INF_BITS)
+        packets[...] = staged
+        fn, scene, full = self._intersect16, self._scene_arg, self._valid_args[_LANES]
+        for packet in heads:
+            fn(full, scene, packet, None)
+        fn(tail_valid, scene, tail, None)
+        # Embree writes tfar and the hit fields only on a hit: a miss keeps tfar as set
+        # and geomID = INVALID_ID. One gather copies t, geomID and primID out.
+        res = self._packets_u[out]
+        if self._finite_tfar:
+            # t = tfar reads as a miss, as Embree may return a hit rounded up to tfar.
+            np.copyto(res[:2], _MISS_BITS, where=res[0] >= self._tfar_bits)
+        return res[0].view(np.float32), res[1], res[2]
 
     def intersect_one_by_one(self, origins: np.ndarray, dirs: np.ndarray, tnear: float = 0.0,
                              tfar: float = np.inf):

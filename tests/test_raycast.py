@@ -19,8 +19,9 @@ def _quad(x0, x1, y0, y1, z):
     return v, np.array([[0, 1, 2], [0, 2, 3]])
 
 
-def _moller_trumbore(o, d, tri):
-    """Nearest hit distance of each ray (N) over triangles (F,3,3), plain numpy."""
+def _moller_trumbore(o, d, tri, tnear=0.0, tfar=np.inf, all_hits=False):
+    """Nearest hit distance in (tnear, tfar] of each ray (N) over triangles (F,3,3), plain
+    numpy (all_hits: the (N,F) distances, inf where a triangle is missed)."""
     e1 = tri[:, 1] - tri[:, 0]
     e2 = tri[:, 2] - tri[:, 0]
     p = np.cross(d[:, None], e2[None])
@@ -32,8 +33,9 @@ def _moller_trumbore(o, d, tri):
         q = np.cross(s, e1[None])
         v = np.einsum("nk,nfk->nf", d, q) * inv
         t = np.einsum("fk,nfk->nf", e2, q) * inv
-    ok = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-    return np.where(ok, t, np.inf).min(axis=1)
+    ok = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > tnear) & (t <= tfar)
+    t = np.where(ok, t, np.inf)
+    return t if all_hits else t.min(axis=1)
 
 
 # ------------------------------------------------------------------ the Embree binding
@@ -67,6 +69,40 @@ def test_embree_matches_brute_force_and_refits():
     t3, _, _ = scene.intersect(o[:7], d[:7], 0.0, 1.0)
     assert np.all(np.isinf(t3))
     assert len(scene.intersect(o[:0], d[:0])[0]) == 0
+
+
+def test_embree_batches_of_any_size_and_span_match_brute_force():
+    """Partial packets, tnear/tfar and queries of changing size and span in a row: each
+    result matches brute force and survives the later queries."""
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.8)
+    v = mesh.vertices + [5.0, 0.0, 0.0]
+    tri = v[mesh.faces]
+    rng = np.random.default_rng(8)
+    scene = Scene(compact=True)
+    gid = scene.add_mesh(v, mesh.faces)
+    kept = []
+    # tfar = 5.0 cuts through the sphere, tnear = 5.0 starts inside it (back faces hit).
+    for n, (tnear, tfar) in [(1, (0.0, np.inf)), (15, (0.0, 5.0)), (16, (5.0, np.inf)), (17, (0.0, np.inf)),
+                             (40, (0.0, 5.0)), (33, (0.0, 5.0)), (300, (5.0, 9.0)), (17, (0.0, 5.0))]:
+        o = rng.normal(0.0, 0.05, (n, 3))
+        d = np.c_[np.full(n, 5.0), rng.uniform(-1.0, 1.0, (n, 2))]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        t, g, p = scene.intersect(o, d, tnear, tfar)
+        assert t.dtype == np.float32 and g.dtype == np.uint32 and p.dtype == np.uint32 and len(t) == n
+        every = _moller_trumbore(o, d, tri, all_hits=True)
+        ref = _moller_trumbore(o, d, tri, tnear, tfar)
+        # Rays with a triangle hit within 1 mm of tnear or tfar may go either way in float32.
+        clear = ~np.any(np.isclose(every, tnear, atol=1e-3) | np.isclose(every, tfar, atol=1e-3), axis=1)
+        hit = np.isfinite(ref)
+        assert np.array_equal(np.isfinite(t)[clear], hit[clear])
+        assert np.allclose(t[clear & hit], ref[clear & hit], atol=1e-4)
+        got = np.isfinite(t)
+        assert np.all(g[got] == gid) and np.all(g[~got] == INVALID_ID) and np.all(p[~got] == 0)
+        assert np.allclose(every[got, p[got]], t[got], atol=1e-4)     # the hit triangle is the right one
+        kept.append((t.copy(), g.copy(), p.copy(), t, g, p))
+    for copies, *arrays in ((k[:3], *k[3:]) for k in kept):
+        for a, b in zip(copies, arrays):
+            assert np.array_equal(a, b)
 
 
 # ------------------------------------------------------------------ analytic scenes
