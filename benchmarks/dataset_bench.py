@@ -8,7 +8,12 @@ Figures, all measured in this run:
 - generate: frames/s of a whole `generate` run with 1 and with 2 worker processes
   (process start, chunk files, HDF5, release layout and summary included);
 - baseline: the same frames done plainly: `body.forward` at sweep start and end,
-  every ray of the frame cast (`cull=False`), same noise and crop.
+  every ray of the frame cast (`cull=False`), same noise and crop;
+- memory: peak RSS growth (and tracemalloc's peak) of `assemble` writing the split
+  file of a multi-sequence dataset from its chunk files, streamed (one sequence at a
+  time, as the simulator does), against the earlier in-memory way (every chunk of the
+  split loaded, padded and concatenated, then written at once), each in a fresh
+  process; the two files are checked to hold the same values.
 The last line is `frames_per_s=<x> speedup_vs_plain=<y>` (x: the sequence figure).
 """
 
@@ -17,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import tempfile
 import time
 from collections import defaultdict
@@ -141,11 +147,98 @@ def bench_plain(cfg, frames: int) -> dict:
     return {"frames": frames, "seconds": round(wall, 3), "frames_per_s": frames / wall}
 
 
+def _assemble_in_memory(cfg, chunks: dict, out: Path) -> None:
+    """The split files the way assemble wrote them before it streamed: all at once."""
+    import simulate.dataset as ds
+    from simulate import layout
+
+    plans = ds.plan_sequences(cfg)
+    for split in ds.SPLITS:
+        kept = [r for r in (ds.load_chunk(chunks[p.index]) for p in plans if p.split == split)
+                if len(r["frames"]["pose"])]
+        if kept:
+            padded = [ds._pad(r) for r in kept]
+            frames = {k: np.concatenate([f[k] for f, _ in padded]) for k in padded[0][0]}
+            ragged = {k: [row for _, rg in padded for row in rg[k]] for k in padded[0][1]}
+            layout.write_split(out / f"lidarcap_{split}.hdf5", frames, ragged,
+                               {"sequences": json.dumps([r["meta"] for r in kept], sort_keys=True)})
+
+
+def _status_kib(field: str) -> int:
+    with open("/proc/self/status") as fh:
+        return int(next(line.split()[1] for line in fh if line.startswith(field + ":")))
+
+
+def _assemble_peak(way: str, traced: bool, cfg_dict: dict, chunks: dict, out: str) -> dict:
+    """Run in a fresh process: the peak memory one way of assembling adds.
+
+    Untraced: the growth of the peak RSS (Linux: the high-water mark is reset through
+    /proc/self/clear_refs, since imports leave it above what assembling needs). Traced:
+    tracemalloc's peak (numpy and Python objects, not HDF5's own buffers).
+    """
+    import tracemalloc
+
+    import simulate.dataset as ds
+    from lidarcap.config import from_dict
+    from simulate import release, summary  # noqa: F401  (imported by assemble; not counted)
+
+    cfg = from_dict(ds.SimulateConfig, cfg_dict)
+    chunks = {i: Path(p) for i, p in chunks.items()}
+    ds.load_chunk(chunks[min(chunks)])
+    if traced:
+        tracemalloc.start()
+    else:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        before = _status_kib("VmRSS")
+    t0 = time.perf_counter()
+    if way == "streamed":
+        ds.assemble(cfg, chunks, Path(out))
+    else:
+        _assemble_in_memory(cfg, chunks, Path(out))
+    wall = time.perf_counter() - t0
+    if traced:
+        return {"tracemalloc_peak_mb": tracemalloc.get_traced_memory()[1] / 2**20}
+    return {"rss_growth_mb": (_status_kib("VmHWM") - before) / 1024, "seconds": round(wall, 3)}
+
+
+def bench_memory(cfg, tmp: Path) -> dict:
+    import dataclasses
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import h5py
+
+    import simulate.dataset as ds
+    from lidarcap.config import to_dict
+
+    cfg = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, keep_chunks=True))
+    summary = ds.generate(cfg, tmp / "mem", progress=False)
+    chunks = {p.index: str(ds.chunk_path(tmp / "mem", p.index)) for p in ds.plan_sequences(cfg)}
+    out = {"sequences": cfg.train.sequences, "frames": summary["splits"]["train"]["frames"]}
+    for way in ("in_memory", "streamed"):
+        out[way] = {}
+        for traced in (False, True):
+            shutil.rmtree(tmp / way, ignore_errors=True)
+            with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                out[way].update(pool.submit(_assemble_peak, way, traced, to_dict(cfg), chunks,
+                                            str(tmp / way)).result())
+    a, b = tmp / "streamed" / "lidarcap_train.hdf5", tmp / "in_memory" / "lidarcap_train.hdf5"
+    with h5py.File(a) as x, h5py.File(b) as y:
+        if sorted(x) != sorted(y) or any(not np.array_equal(x[k][()], y[k][()]) for k in x):
+            raise SystemExit("memory: the streamed and the in-memory split files differ")
+        out["padded_frames"] = len(x["pose"])
+    out["file_mb"] = round(a.stat().st_size / 2**20, 1)
+    for key in ("rss_growth_mb", "tracemalloc_peak_mb"):
+        out[f"ratio_{key}"] = out["in_memory"][key] / out["streamed"][key]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a short run (under 30 s)")
     args = ap.parse_args()
-    seqs, frames, repeat, plain = (2, 100, 1, 20) if args.quick else (8, 250, 2, 100)
+    seqs, frames, repeat, plain, mem_seqs = (2, 100, 1, 20, 12) if args.quick else (8, 250, 2, 100, 48)
     print(f"# cpu cores: {os.cpu_count()}; quick: {args.quick}")
     with tempfile.TemporaryDirectory() as tmp:
         clip = make_walk(Path(tmp) / "walk.npz", frames / 10.0 + 1.0)
@@ -159,6 +252,10 @@ def main() -> None:
                 print("generate:", json.dumps(bench_generate(cfg, workers=workers)))
         base = bench_plain(cfg, plain)
         print("plain:", json.dumps(base))
+        mem = bench_memory(_config(clip, mem_seqs, frames), Path(tmp))
+        print("memory:", json.dumps(mem))
+        print(f"assemble_peak_rss_growth_mb streamed={mem['streamed']['rss_growth_mb']:.1f} "
+              f"in_memory={mem['in_memory']['rss_growth_mb']:.1f} ratio={mem['ratio_rss_growth_mb']:.1f}")
     print(f"frames_per_s={seq['frames_per_s']:.1f} speedup_vs_plain={seq['frames_per_s'] / base['frames_per_s']:.2f}")
 
 

@@ -19,6 +19,7 @@ fix to 512 points (layout.fix_points_num).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -673,72 +674,98 @@ def _pad(result: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, list]
     return frames, ragged
 
 
+@dataclass
+class _Candidates:
+    """The frames a summary scan may show (those with points) of one sequence: all that is
+    kept of it for the pick, so that only the picked sequences are read again."""
+    split: str
+    index: int
+    frames: np.ndarray      # frame indices within the sequence
+    distance: np.ndarray    # their distances
+
+
 def assemble(cfg: SimulateConfig, chunks: dict[int, Path], out: Path) -> dict:
-    """Write the split files, the release layout and the summary from finished chunks."""
+    """Write the split files, the release layout and the summary from finished chunks.
+
+    One sequence at a time: its chunk is read, appended to the split file and written
+    out in the release layout before the next is read, so memory holds one sequence.
+    """
     from simulate import release, summary as summ
 
     plans = plan_sequences(cfg)
-    stats, plot_data, examples, metas_all = {}, {}, [], []
+    stats, plot_data, candidates = {}, {}, []
     edges = list(cfg.scene.placement.table_edges)
     for split in SPLITS:
-        results = [load_chunk(chunks[p.index]) for p in plans if p.split == split]
-        metas = [r["meta"] for r in results]
-        metas_all += metas
-        kept = [r for r in results if len(r["frames"]["pose"])]
-        if cfg.output.hdf5 and kept:
-            padded = [_pad(r) for r in kept]
-            frames = {k: np.concatenate([f[k] for f, _ in padded]) for k in padded[0][0]}
-            ragged = {}
-            if cfg.output.raw:
-                ragged = {k: [row for _, rg in padded for row in rg[k]] for k in padded[0][1]}
-            attrs = {"generator": "lidarcap-synth simulate", "config": config_text(cfg), "sensor": cfg.sensor,
-                     "full_joints": cfg.full_joints,
-                     "sequences": json.dumps(metas, sort_keys=True)}
-            layout.write_split(out / f"lidarcap_{split}.hdf5", frames, ragged, attrs)
+        metas, names, counts, dist = [], [], [], []
+        with contextlib.ExitStack() as stack:
+            writer = None
+            for plan in (p for p in plans if p.split == split):
+                r = load_chunk(chunks[plan.index])
+                metas.append(r["meta"])
+                sizes = np.array([len(pts) for pts in r["ragged"]["raw_points"]], dtype=int)
+                counts.append(sizes)
+                dist.append(r["frames"]["distance"])
+                if not len(r["frames"]["pose"]):
+                    continue
+                names.append(r["meta"]["name"])
+                seen = np.flatnonzero(sizes)
+                candidates.append(_Candidates(split, plan.index, seen, r["frames"]["distance"][seen]))
+                if cfg.output.hdf5:
+                    if writer is None:   # a split without frames gets no file
+                        writer = stack.enter_context(layout.SplitWriter(out / f"lidarcap_{split}.hdf5", {
+                            "generator": "lidarcap-synth simulate", "config": config_text(cfg),
+                            "sensor": cfg.sensor, "full_joints": cfg.full_joints}))
+                    frames, ragged = _pad(r)
+                    writer.append(frames, ragged if cfg.output.raw else None)
+                if cfg.output.release:
+                    f = r["frames"]
+                    release.write_sequence(out, r["meta"]["name"], f["frame_id"], r["ragged"]["raw_points"],
+                                           f["pose"], f["shape"], f["trans"], cfg.output.ply_format == "binary")
+            if writer is not None:
+                writer.attrs["sequences"] = json.dumps(metas, sort_keys=True)
         if cfg.output.release:
-            for r in kept:
-                f = r["frames"]
-                release.write_sequence(out, r["meta"]["name"], f["frame_id"], r["ragged"]["raw_points"],
-                                       f["pose"], f["shape"], f["trans"], cfg.output.ply_format == "binary")
-            release.write_split_list(out, split, [r["meta"]["name"] for r in kept])
-        counts = np.concatenate([[len(p) for p in r["ragged"]["raw_points"]] for r in results] or [[]]).astype(int)
-        dist = np.concatenate([r["frames"]["distance"] for r in results] or [[]])
+            release.write_split_list(out, split, names)
+        counts = np.concatenate(counts or [[]]).astype(int)
+        dist = np.concatenate(dist or [[]])
         stats[split] = summ.split_stats(counts, dist, edges)
-        stats[split]["sequences"] = len(results)
-        stats[split]["sequences_without_frames"] = len(results) - len(kept)
+        stats[split]["sequences"] = len(metas)
+        stats[split]["sequences_without_frames"] = len(metas) - len(names)
         stats[split]["empty_frames_seen"] = int(sum(m["empty"] for m in metas))
         plot_data[split] = (counts, dist)
-        examples += [(split, r) for r in kept]
     result = {"sensor": cfg.sensor, "fps": cfg.fps, "empty_frames": cfg.empty_frames, "splits": stats}
     if cfg.output.summary:
         write_text(out / "summary.json", json.dumps(result, indent=1, sort_keys=True))
         summ.plot_points(plot_data, edges, out / "summary_points.png")
         if cfg.output.summary_scans:
-            summ.plot_scans(_scan_examples(cfg, examples, cfg.output.summary_scans), out / "summary_scans.png")
+            summ.plot_scans(_scan_examples(cfg, chunks, candidates, cfg.output.summary_scans),
+                            out / "summary_scans.png")
     return result
 
 
-def _scan_examples(cfg: SimulateConfig, examples: list, count: int) -> list[dict]:
+def _scan_examples(cfg: SimulateConfig, chunks: dict[int, Path], candidates: list[_Candidates],
+                   count: int) -> list[dict]:
     """A few frames spread over the distance range, with their labelled meshes."""
     from motions.body import load_body_model
     from simulate.scene import Mount
 
-    frames = [(split, r, i) for split, r in examples for i in range(len(r["frames"]["pose"]))
-              if len(r["ragged"]["raw_points"][i])]
-    if not frames:
+    if not any(len(c.frames) for c in candidates):
         return []
-    dist = np.array([r["frames"]["distance"][i] for _, r, i in frames])
-    order = np.argsort(dist, kind="stable")
+    owner = np.repeat(np.arange(len(candidates)), [len(c.frames) for c in candidates])
+    frame = np.concatenate([c.frames for c in candidates])
+    order = np.argsort(np.concatenate([c.distance for c in candidates]), kind="stable")
     picks = order[np.linspace(0, len(order) - 1, min(count, len(order))).round().astype(int)]
     body = load_body_model(cfg.body)
-    out = []
-    for j in picks:
-        split, r, i = frames[j]
-        f = r["frames"]
-        verts = body.forward(f["pose"][i], f["shape"][i], f["trans"][i]).vertices[0]
-        R, _ = Mount(float(f["sensor_height"][i]), r["meta"]["tilt_deg"]).site_to_sensor()
-        pts = r["ragged"]["raw_points"][i]
-        out.append({"points": pts, "vertices": verts, "up": R @ [0.0, 0.0, 1.0],
-                    "title": f"{split} seq {r['meta']['name']} frame {int(f['frame_id'][i]) + 1}\n"
-                             f"{f['distance'][i]:.1f} m, {len(pts)} points"})
+    out: list[dict | None] = [None] * len(picks)
+    # Each picked sequence is read once, in sequence order.
+    for c in sorted(set(owner[picks].tolist())):
+        r = load_chunk(chunks[candidates[c].index])
+        f, split = r["frames"], candidates[c].split
+        for slot in np.flatnonzero(owner[picks] == c):
+            i = int(frame[picks[slot]])
+            verts = body.forward(f["pose"][i], f["shape"][i], f["trans"][i]).vertices[0]
+            R, _ = Mount(float(f["sensor_height"][i]), r["meta"]["tilt_deg"]).site_to_sensor()
+            pts = r["ragged"]["raw_points"][i]
+            out[slot] = {"points": pts, "vertices": verts, "up": R @ [0.0, 0.0, 1.0],
+                         "title": f"{split} seq {r['meta']['name']} frame {int(f['frame_id'][i]) + 1}\n"
+                                  f"{f['distance'][i]:.1f} m, {len(pts)} points"}
     return out

@@ -5,11 +5,13 @@ One HDF5 file per split in the official LiDARCap layout (lidarcap.md §2): flat,
 per-frame float64 datasets that the official `TemporalDataset` reads, with each
 sequence padded to a multiple of T = 16 frames by repeating its last frame, as the
 official dump does. Our extras live in further datasets the official reader ignores.
+Files are written block by block (SplitWriter), so a split never has to fit in memory.
 This module must stay importable without the ray caster.
 """
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Iterable, Mapping
 
@@ -102,58 +104,144 @@ def pad_to_windows(n_frames: int, seq_len: int = SEQ_LEN) -> np.ndarray:
     return np.minimum(np.arange(total), n_frames - 1)
 
 
-def _check(name: str, arr: np.ndarray, shape: tuple[int, ...], n: int | None, where: str) -> None:
+# Chunk size of the resizable datasets. Small, so that a small file carries little slack
+# (each dataset's last chunk is stored whole); whole-dataset reads were as fast as with
+# 1 MiB chunks (8000 frames of point_clouds). The chunk shape depends on nothing but the
+# row shape, so the same blocks give the same bytes.
+CHUNK_BYTES = 1 << 16
+
+
+def _check(name: str, arr: np.ndarray, shape: tuple[int, ...], n: int | None, where: str, first: int = 0) -> None:
     if arr.shape[1:] != shape or (n is not None and arr.shape[0] != n):
         want = ("N",) + shape if n is None else (n,) + shape
         raise InputError(f"{where}: dataset '{name}': expected shape {want}, got {arr.shape}")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         bad = int(np.argwhere(~np.isfinite(arr.reshape(len(arr), -1)))[0, 0])
-        raise InputError(f"{where}: dataset '{name}': NaN or inf at frame {bad}")
+        raise InputError(f"{where}: dataset '{name}': NaN or inf at frame {first + bad}")
+
+
+class SplitWriter:
+    """Write one split file block by block, atomically.
+
+    Use as a context manager; each `append` adds the rows of one block (e.g. one padded
+    sequence) to every dataset. On a clean exit the attributes in `attrs` (which may be
+    changed until then) are written and the file is renamed into place; on an exception
+    nothing appears at `path`. Every block must hold the same datasets as the first.
+    """
+
+    def __init__(self, path: str | Path, attrs: Mapping[str, object] | None = None):
+        self.path = Path(path)
+        self.attrs: dict[str, object] = dict(attrs or {})
+        self.rows = 0
+        self._keys: tuple[frozenset[str], frozenset[str]] | None = None
+        self._stack: contextlib.ExitStack | None = None
+        self._h5: h5py.File | None = None
+        self._ds: dict[str, h5py.Dataset] = {}
+
+    def __enter__(self) -> SplitWriter:
+        with contextlib.ExitStack() as stack:
+            tmp = stack.enter_context(atomic_path(self.path))
+            # A chunk cache of two chunks per dataset holds the chunk a block ends in. HDF5's
+            # default (1 MiB per dataset) made the resident memory grow by ~70 MB over 150
+            # appended blocks of 256 frames; with this, by ~5 MB (measured).
+            self._h5 = stack.enter_context(h5py.File(tmp, "w", rdcc_nbytes=2 * CHUNK_BYTES))
+            self._stack = stack.pop_all()
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        stack, self._stack = self._stack, None
+        if exc[0] is None:
+            try:
+                if self._keys is None:
+                    raise InputError(f"{self.path}: no frames were written")
+                for k, v in self.attrs.items():
+                    self._h5.attrs[k] = v
+            except BaseException as err:
+                stack.__exit__(type(err), err, err.__traceback__)
+                raise
+        return stack.__exit__(*exc)
+
+    def append(self, frames: Mapping[str, np.ndarray],
+               ragged: Mapping[str, Iterable[np.ndarray]] | None = None) -> None:
+        """Add one block: every official key with n rows, optional EXTRA_KEYS, and
+        RAGGED_KEYS names mapped to n per-frame arrays."""
+        if self._stack is None:
+            raise RuntimeError("SplitWriter.append outside its `with` block")
+        where = str(self.path)
+        missing = [k for k in OFFICIAL_KEYS if k not in frames]
+        if missing:
+            raise InputError(f"{where}: missing dataset(s) {missing}")
+        n = len(frames["pose"])
+        unknown = set(frames) - set(OFFICIAL_KEYS) - set(EXTRA_KEYS)
+        if unknown:
+            raise InputError(f"{where}: unknown dataset(s) {sorted(unknown)}; expected "
+                             f"{sorted(OFFICIAL_KEYS) + sorted(EXTRA_KEYS)}")
+        # The whole block is checked before any of it is written.
+        block: dict[str, np.ndarray] = {}
+        for key, shape in OFFICIAL_KEYS.items():
+            block[key] = np.asarray(frames[key], dtype=np.float64)
+            _check(key, block[key], shape, n, where, self.rows)
+        for key, arr in frames.items():
+            if key in EXTRA_KEYS:
+                shape, dtype = EXTRA_KEYS[key]
+                block[key] = np.asarray(arr).astype(dtype)
+                _check(key, block[key], shape, n, where, self.rows)
+        flat: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for key, rows in (ragged or {}).items():
+            if key not in RAGGED_KEYS:
+                raise InputError(f"{where}: unknown ragged dataset '{key}'; expected {sorted(RAGGED_KEYS)}")
+            shape, dtype = RAGGED_KEYS[key]
+            rows = [np.asarray(r, dtype=dtype).reshape((-1,) + shape) for r in rows]
+            if len(rows) != n:
+                raise InputError(f"{where}: ragged dataset '{key}': {len(rows)} frames, expected {n}")
+            ends = np.cumsum([len(r) for r in rows], dtype=np.int64)
+            flat[key] = (np.concatenate(rows, axis=0) if rows else np.zeros((0,) + shape, dtype), ends)
+        keys = (frozenset(block), frozenset(flat))
+        if self._keys is None:
+            self._create(block, flat)
+            self._keys = keys
+        elif keys != self._keys:
+            raise InputError(f"{where}: a block with datasets {sorted(keys[0])} and ragged {sorted(keys[1])} "
+                             f"after frames {self.rows}; the first block had {sorted(self._keys[0])} "
+                             f"and ragged {sorted(self._keys[1])}")
+        for key, arr in block.items():
+            self._extend(key, arr)
+        for key, (rows, ends) in flat.items():
+            start = self._ds[key].shape[0]
+            self._extend(key, rows)
+            self._extend(f"{key}_offsets", ends + start)
+        self.rows += n
+
+    def _create(self, block: Mapping[str, np.ndarray], flat: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        def make(key: str, shape: tuple[int, ...], dtype: np.dtype, data=None) -> None:
+            chunk = max(1, CHUNK_BYTES // (np.dtype(dtype).itemsize * int(np.prod(shape))))
+            self._ds[key] = self._h5.create_dataset(
+                key, data=data, shape=None if data is not None else (0,) + shape, dtype=dtype,
+                maxshape=(None,) + shape, chunks=(chunk,) + shape, track_times=False)
+        for key, arr in block.items():
+            make(key, arr.shape[1:], arr.dtype)
+        for key, (rows, _) in flat.items():
+            make(key, rows.shape[1:], rows.dtype)
+            make(f"{key}_offsets", (), np.int64, np.zeros(1, np.int64))
+
+    def _extend(self, key: str, arr: np.ndarray) -> None:
+        if len(arr):
+            ds = self._ds[key]
+            ds.resize(ds.shape[0] + len(arr), axis=0)
+            ds[-len(arr):] = arr
 
 
 def write_split(path: str | Path, frames: Mapping[str, np.ndarray],
                 ragged: Mapping[str, Iterable[np.ndarray]] | None = None,
                 attrs: Mapping[str, object] | None = None) -> Path:
-    """Write one split file atomically.
+    """Write one split file atomically, in one block (see SplitWriter).
 
     `frames` must hold every official key with N rows; extras from EXTRA_KEYS are
     optional. `ragged` maps RAGGED_KEYS names to N per-frame arrays.
     """
-    path = Path(path)
-    missing = [k for k in OFFICIAL_KEYS if k not in frames]
-    if missing:
-        raise InputError(f"{path}: missing dataset(s) {missing}")
-    n = len(frames["pose"])
-    unknown = set(frames) - set(OFFICIAL_KEYS) - set(EXTRA_KEYS)
-    if unknown:
-        raise InputError(f"{path}: unknown dataset(s) {sorted(unknown)}; expected "
-                         f"{sorted(OFFICIAL_KEYS) + sorted(EXTRA_KEYS)}")
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as h5:
-            for key, shape in OFFICIAL_KEYS.items():
-                arr = np.asarray(frames[key], dtype=np.float64)
-                _check(key, arr, shape, n, str(path))
-                h5.create_dataset(key, data=arr)
-            for key, arr in frames.items():
-                if key in EXTRA_KEYS:
-                    shape, dtype = EXTRA_KEYS[key]
-                    arr = np.asarray(arr).astype(dtype)
-                    _check(key, arr, shape, n, str(path))
-                    h5.create_dataset(key, data=arr)
-            for key, rows in (ragged or {}).items():
-                if key not in RAGGED_KEYS:
-                    raise InputError(f"{path}: unknown ragged dataset '{key}'; expected {sorted(RAGGED_KEYS)}")
-                shape, dtype = RAGGED_KEYS[key]
-                rows = [np.asarray(r, dtype=dtype).reshape((-1,) + shape) for r in rows]
-                if len(rows) != n:
-                    raise InputError(f"{path}: ragged dataset '{key}': {len(rows)} frames, expected {n}")
-                offsets = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
-                flat = np.concatenate(rows, axis=0) if rows else np.zeros((0,) + shape, dtype)
-                h5.create_dataset(key, data=flat)
-                h5.create_dataset(f"{key}_offsets", data=offsets)
-            for k, v in (attrs or {}).items():
-                h5.attrs[k] = v
-    return path
+    with SplitWriter(path, attrs) as writer:
+        writer.append(frames, ragged)
+    return writer.path
 
 
 def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:

@@ -436,3 +436,97 @@ def test_regressed_full_joints_option(assets, tmp_path):
     for i in (0, 5):
         verts, _ = reference_lbs(assets["arrays"], d["pose"][i], np.zeros(10))
         np.testing.assert_allclose(d["full_joints"][i], assets["arrays"]["J_regressor"] @ verts, atol=1e-6)
+
+
+def _fake_sequence(rng, plan, n):
+    """A chunk's content as simulate_sequence returns it, with random values (no scanning)."""
+    sizes = rng.integers(0, 30, n)
+    sizes[::4] = 0   # frames without points (kept, as with empty_frames: keep)
+    frames = {"pose": rng.normal(size=(n, 72)), "shape": np.tile(rng.normal(size=10), (n, 1)),
+              "trans": rng.normal(size=(n, 3)), "point_clouds": rng.normal(size=(n, NUM, 3)),
+              "points_num": np.minimum(sizes, NUM).astype(float), "full_joints": rng.normal(size=(n, 24, 3)),
+              "seq_id": np.full(n, int(plan.name)), "frame_id": np.arange(n) * 2,
+              "distance": rng.uniform(12, 28, n), "sensor_height": np.full(n, 4.9)}
+    ragged = {"raw_points": [rng.normal(size=(k, 3)) for k in sizes],
+              "raw_ring": [rng.integers(0, 128, k).astype(np.int32) for k in sizes],
+              "raw_time": [rng.uniform(0, 0.1, k) for k in sizes],
+              "raw_intensity": [rng.uniform(0, 1, k).astype(np.float32) for k in sizes],
+              "raw_label": [np.zeros(k, np.int32) for k in sizes]}
+    meta = {"name": plan.name, "split": plan.split, "index": plan.index, "frames": n, "kept": n,
+            "empty": int(np.sum(sizes == 0)), "tilt_deg": 3.0}
+    return {"frames": frames, "ragged": ragged, "meta": meta}
+
+
+def test_assemble_streams_the_concatenated_dataset(assets, tmp_path, monkeypatch):
+    """The split files hold what padding and concatenating all sequences gives, the summary shows the
+    same frames, and no more than two chunks are held in memory at a time."""
+    import json
+    import weakref
+
+    from simulate import summary
+    from simulate.layout import write_split
+
+    cfg = _cfg(assets, **{"train.sequences": 5, "test.sequences": 2, "output.summary_scans": 5})
+    plans = dataset.plan_sequences(cfg)
+    rng = np.random.default_rng(11)
+    lengths = [20, 0, 16, 3, 33, 1, 18]   # padded to 32, -, 16, 16, 48; 16, 32
+    seqs = [_fake_sequence(rng, p, n) for p, n in zip(plans, lengths)]
+    chunks = {p.index: tmp_path / "chunks" / f"{p.index}.npz" for p in plans}
+    for p, s in zip(plans, seqs):
+        dataset.save_chunk(chunks[p.index], s)
+    alive, most = [], [0]
+    real_load = dataset.load_chunk
+
+    def load(path):
+        most[0] = max(most[0], sum(ref() is not None for ref in alive))
+        r = real_load(path)
+        alive.append(weakref.ref(r["frames"]["pose"]))
+        return r
+    shown = []
+    monkeypatch.setattr(dataset, "load_chunk", load)
+    monkeypatch.setattr(summary, "plot_scans", lambda examples, path: shown.extend(examples))
+    out = tmp_path / "out"
+    result = dataset.assemble(cfg, chunks, out)
+    assert most[0] <= 2   # the chunk just written may still be referenced while the next one is read
+    assert result["splits"]["train"]["frames"] == 72 and result["splits"]["train"]["sequences_without_frames"] == 1
+
+    for split, part in (("train", seqs[:5]), ("test", seqs[5:])):
+        kept = [s for s in part if s["meta"]["frames"]]
+        frames, ragged = {}, {}
+        for s in kept:   # the official padding written out: repeat the last frame up to a multiple of 16
+            n = s["meta"]["frames"]
+            idx = np.minimum(np.arange(-(-n // 16) * 16), n - 1)
+            for k, v in s["frames"].items():
+                frames.setdefault(k, []).append(v[idx])
+            frames.setdefault("is_pad", []).append(np.arange(len(idx)) >= n)
+            for k, rows in s["ragged"].items():
+                ragged.setdefault(k, []).extend(rows[i] for i in idx)
+        frames = {k: np.concatenate(v) for k, v in frames.items()}
+        streamed = out / f"lidarcap_{split}.hdf5"
+        with h5py.File(streamed) as h5:
+            attrs = dict(h5.attrs)
+            assert json.loads(attrs["sequences"]) == [s["meta"] for s in part]
+            assert len(h5["pose"]) == sum(-(-len(s["frames"]["pose"]) // 16) * 16 for s in kept)
+            for k, v in frames.items():
+                np.testing.assert_array_equal(h5[k][:], v)
+            for k, rows in ragged.items():
+                np.testing.assert_array_equal(h5[k][:], np.concatenate(rows))
+                np.testing.assert_array_equal(h5[f"{k}_offsets"][:], np.cumsum([0] + [len(r) for r in rows]))
+        # ... and the same datasets, dtypes and values as the whole split written at once.
+        whole = write_split(tmp_path / f"whole_{split}.hdf5", frames, ragged, attrs)
+        with h5py.File(streamed) as a, h5py.File(whole) as b:
+            assert sorted(a) == sorted(b) and dict(a.attrs) == dict(b.attrs)
+            for k in a:
+                assert a[k].dtype == b[k].dtype and a[k].shape == b[k].shape
+                np.testing.assert_array_equal(a[k][:], b[k][:])
+    assert (out / "train.txt").read_text().split() == ["1", "3", "4", "5"]
+
+    # The summary scans: frames with points spread evenly over the sorted distances of all splits.
+    cands = [(s["meta"]["split"], s, i) for s in seqs for i in range(s["meta"]["frames"])
+             if len(s["ragged"]["raw_points"][i])]
+    order = np.argsort([s["frames"]["distance"][i] for _, s, i in cands], kind="stable")
+    picks = [cands[j] for j in order[np.round(np.linspace(0, len(cands) - 1, 5)).astype(int)]]
+    assert len(shown) == 5
+    for ex, (split, s, i) in zip(shown, picks):
+        assert ex["title"].startswith(f"{split} seq {s['meta']['name']} frame {s['frames']['frame_id'][i] + 1}\n")
+        np.testing.assert_array_equal(ex["points"], s["ragged"]["raw_points"][i])

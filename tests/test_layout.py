@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from lidarcap.errors import InputError
-from simulate.layout import fix_points_num, frame_points, pad_to_windows, read_split, unfix_points, write_split
+from simulate.layout import (SplitWriter, fix_points_num, frame_points, pad_to_windows, read_split, unfix_points,
+                             write_split)
 
 
 def _frames(n, rng):
@@ -86,3 +87,95 @@ def test_unfix_recovers_raw_points_below_512():
     big = fix_points_num(rng.normal(size=(900, 3)), rng)
     assert unfix_points(big, 512) is None and frame_points(big, 512) is big
     assert unfix_points(rng.normal(size=(512, 3)), 40) is None  # not made by the rule
+
+
+def _block(n, rng, offset):
+    frames = _frames(n, rng)
+    frames.update(seq_id=np.full(n, offset), frame_id=np.arange(n) + offset, is_pad=rng.random(n) < 0.3,
+                  distance=rng.uniform(12, 28, n))
+    ragged = {"raw_points": [rng.normal(size=(k, 3)) for k in rng.integers(0, 6, n)]}
+    ragged["raw_ring"] = [rng.integers(0, 128, len(p)) for p in ragged["raw_points"]]
+    return frames, ragged
+
+
+def test_split_writer_blocks_equal_numpy_concatenation(tmp_path):
+    rng = np.random.default_rng(6)
+    blocks = [_block(n, rng, i) for i, n in enumerate((7, 0, 1, 40, 3))]
+    path = tmp_path / "s.hdf5"
+    with SplitWriter(path, {"sensor": "x"}) as w:
+        for frames, ragged in blocks:
+            w.append(frames, ragged)
+        w.attrs["sequences"] = "[1, 2]"   # known only at the end
+    assert w.rows == 51 and not list(tmp_path.glob("*.part"))
+    with h5py.File(path) as h5:   # the official reader's view: flat float64 rows
+        for key in ("pose", "shape", "trans", "point_clouds", "points_num", "full_joints", "distance"):
+            assert h5[key].dtype == np.float64
+            np.testing.assert_array_equal(h5[key][:], np.concatenate([f[key] for f, _ in blocks]))
+        for key, dtype in (("seq_id", np.int64), ("frame_id", np.int64), ("is_pad", np.bool_)):
+            assert h5[key].dtype == dtype
+            np.testing.assert_array_equal(h5[key][:], np.concatenate([f[key] for f, _ in blocks]))
+        rows = [r for _, rg in blocks for r in rg["raw_points"]]
+        np.testing.assert_array_equal(h5["raw_points"][:], np.concatenate(rows))
+        lengths = [len(r) for r in rows]
+        np.testing.assert_array_equal(h5["raw_points_offsets"][:], np.concatenate([[0], np.cumsum(lengths)]))
+        assert h5["raw_ring"].dtype == np.int32 and h5["raw_points_offsets"].dtype == np.int64
+        assert dict(h5.attrs) == {"sensor": "x", "sequences": "[1, 2]"}
+    back = read_split(path, ["pose", "raw_ring"])
+    assert back["pose"].shape == (51, 72)
+    for got, want in zip(back["raw_ring"], [r for _, rg in blocks for r in rg["raw_ring"]]):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_split_writer_leaves_nothing_on_failure(tmp_path):
+    rng = np.random.default_rng(7)
+    path = tmp_path / "s.hdf5"
+    with pytest.raises(RuntimeError, match="boom"):
+        with SplitWriter(path) as w:
+            w.append(*_block(5, rng, 0))
+            raise RuntimeError("boom")
+    assert not path.exists() and not list(tmp_path.iterdir())
+    # An existing file is replaced only by a complete one.
+    path.write_bytes(b"old")
+    with pytest.raises(KeyboardInterrupt):
+        with SplitWriter(path) as w:
+            w.append(*_block(5, rng, 0))
+            raise KeyboardInterrupt
+    assert path.read_bytes() == b"old" and len(list(tmp_path.iterdir())) == 1
+    with pytest.raises(InputError, match="s.hdf5: no frames"):
+        with SplitWriter(path):
+            pass
+    assert path.read_bytes() == b"old"
+
+
+def test_split_writer_validates_each_block(tmp_path):
+    rng = np.random.default_rng(8)
+    path = tmp_path / "v.hdf5"
+    first, first_ragged = _block(4, rng, 0)
+    with SplitWriter(path) as w:
+        w.append(first, first_ragged)
+        bad, ragged = _block(3, rng, 1)
+        bad["trans"][2, 1] = np.inf
+        # The frame index counts from the start of the file.
+        with pytest.raises(InputError, match=r"v.hdf5: dataset 'trans': NaN or inf at frame 6"):
+            w.append(bad, ragged)
+        bad, ragged = _block(3, rng, 1)
+        bad["full_joints"] = bad["full_joints"][:, :17]
+        with pytest.raises(InputError, match=r"v.hdf5: dataset 'full_joints': expected shape \(3, 24, 3\)"):
+            w.append(bad, ragged)
+        bad, ragged = _block(3, rng, 1)
+        bad["colour"] = np.zeros(3)
+        with pytest.raises(InputError, match=r"v.hdf5: unknown dataset\(s\) \['colour'\]"):
+            w.append(bad, ragged)
+        bad, ragged = _block(3, rng, 1)
+        with pytest.raises(InputError, match="v.hdf5: unknown ragged dataset 'raw_rgb'"):
+            w.append(bad, {"raw_rgb": ragged["raw_points"]})
+        with pytest.raises(InputError, match="v.hdf5: ragged dataset 'raw_points': 2 frames, expected 3"):
+            w.append(bad, {"raw_points": ragged["raw_points"][:2], "raw_ring": ragged["raw_ring"]})
+        del bad["distance"]
+        with pytest.raises(InputError, match="v.hdf5: a block with datasets.*the first block had"):
+            w.append(bad, ragged)
+    # Rejected blocks were checked before anything was written: the file holds the first block only.
+    back = read_split(path, ["pose", "trans", "distance", "raw_points"])
+    np.testing.assert_array_equal(back["trans"], first["trans"])
+    np.testing.assert_array_equal(back["distance"], first["distance"])
+    assert [len(r) for r in back["raw_points"]] == [len(r) for r in first_ragged["raw_points"]]
