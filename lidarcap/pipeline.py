@@ -59,6 +59,8 @@ class PipelineConfig:
     examples: int = field(default=4, metadata=rng(0, 16))
     distance_edges: list[float] = field(default_factory=lambda: [11.0, 14.0, 17.0, 20.0, 23.0, 26.0, 29.0])
     progress: bool = True
+    # Simulation processes, one per core at most; the data are the same for any count.
+    workers: int = field(default=1, metadata=rng(1, 256))
 
 
 def load_pipeline_config(path: str | Path, overrides: dict[str, Any] | None = None) -> PipelineConfig:
@@ -74,7 +76,7 @@ def _domain(runner: Runner, name: str, d: DomainConfig) -> Dataset:
 def run_pipeline(cfg: PipelineConfig) -> Path:
     """Run every stage (cached) and write `<out>/report/report.md`; returns its path."""
     t0 = time.perf_counter()
-    runner = Runner(cfg.out, progress=cfg.progress)
+    runner = Runner(cfg.out, progress=cfg.progress, workers=cfg.workers)
     source = _domain(runner, "source", cfg.source)
     pre = runner.train("pretrain", cfg.pretrain, source, overrides=cfg.pretrain_overrides)
     evals = [runner.evaluate("pretrain-on-source", pre, source)]
@@ -96,11 +98,14 @@ def run_pipeline(cfg: PipelineConfig) -> Path:
     # Context for the numbers: the mean training pose, scored like a model.
     from motions.body import load_body_model
 
-    body = load_body_model(checkpoint_body(pre["checkpoint"]))
-    still = mean_pose(source.train)
-    baselines = [baseline_evaluation("mean-pose-on-source", still, source, body)]
+    from train.config import load_train_config
+
+    pre_cfg = load_train_config(Path(pre["checkpoint"]).with_name("config.yaml"))
+    body = load_body_model(pre_cfg.body)
+    still = mean_pose(source.train, pre_cfg.data)
+    baselines = [baseline_evaluation("mean-pose-on-source", still, source, body, pre_cfg.data)]
     if target is not None:
-        baselines.append(baseline_evaluation("mean-pose-on-target", still, target, body))
+        baselines.append(baseline_evaluation("mean-pose-on-target", still, target, body, pre_cfg.data))
     return write_report(cfg, runner, source, target, runs, evals, baselines, body, time.perf_counter() - t0)
 
 

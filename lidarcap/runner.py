@@ -42,9 +42,11 @@ def file_key(paths: list[str | Path]) -> str:
 
 
 class Runner:
-    def __init__(self, root: str | Path, progress: bool = True, log=print):
+    def __init__(self, root: str | Path, progress: bool = True, log=print, workers: int = 1):
+        """workers: simulation processes (the data do not depend on it)."""
         self.cache = StageCache(Path(root) / "stages")
         self.progress = progress
+        self.workers = workers
         self.log = log
         self.timings: dict[str, float] = {}
 
@@ -61,7 +63,7 @@ class Runner:
         key = input_digest(cfg)[:12]
 
         def stage(work: Path) -> dict:
-            summary = generate(cfg, work / "data", resume=True, progress=self.progress)
+            summary = generate(cfg, work / "data", resume=True, workers=self.workers, progress=self.progress)
             files = {s: str(work / "data" / f"lidarcap_{s}.hdf5") for s in ("train", "test")}
             return {"summary": summary, "files": {s: f for s, f in files.items() if Path(f).is_file()},
                     "folder": str(work / "data"), "sensor": cfg.sensor}
@@ -133,34 +135,44 @@ class Runner:
         return res
 
 
-def mean_pose(paths: tuple[str, ...]) -> np.ndarray:
-    """The chordal mean of each joint's rotation over the real frames of split files (72,)."""
-    from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+def mean_pose(paths: tuple[str, ...], data_cfg) -> np.ndarray:
+    """The chordal mean of each joint's rotation (24, 3, 3) over the real frames of the
+    labelled windows of split files, in the network's view (`data_cfg.view`)."""
+    from train.data import WindowDataset
 
-    poses = []
-    for p in paths:
-        with h5py.File(p, "r") as h5:
-            keep = ~h5["is_pad"][()] if "is_pad" in h5 else np.ones(len(h5["pose"]), bool)
-            poses.append(h5["pose"][()][keep])
-    R = axis_angle_to_matrix(np.concatenate(poses).reshape(-1, 24, 3)).mean(axis=0)
-    U, _, Vt = np.linalg.svd(R)
+    ds = WindowDataset(list(paths), data_cfg)
+    total = np.zeros((24, 3, 3))
+    for i in range(len(ds)):
+        item = ds[i]
+        total += item["rotmats"].numpy()[item["valid"].numpy()].astype(np.float64).sum(axis=0)
+    U, _, Vt = np.linalg.svd(total)
     fix = np.sign(np.linalg.det(U @ Vt))[:, None]
-    return matrix_to_axis_angle(U @ (Vt * np.concatenate([np.ones((24, 2)), fix], axis=1)[..., None])).reshape(72)
+    return U @ (Vt * np.concatenate([np.ones((24, 2)), fix], axis=1)[..., None])
 
 
-def baseline_evaluation(name: str, pose: np.ndarray, data: Dataset, body) -> dict:
-    """Score one constant pose on a test split with the official protocol (unpadded frames)."""
+def baseline_evaluation(name: str, rotmats: np.ndarray, data: Dataset, body, data_cfg) -> dict:
+    """Score a model that ignores the points' shape and answers `rotmats` (24, 3, 3) in the
+    network's view, turned back like a model's output, with the official protocol
+    (unpadded frames). With `view: bearing` it knows where the person stands, as the
+    trained model does."""
+    import torch
+
+    from train.data import WindowDataset
+    from train.evaluate import collect_poses
     from train.metrics import evaluate_poses
 
-    gt, dist = [], []
-    for p in data.test:
-        with h5py.File(p, "r") as h5:
-            keep = ~h5["is_pad"][()] if "is_pad" in h5 else np.ones(len(h5["pose"]), bool)
-            gt.append(h5["pose"][()][keep])
-            dist.append(h5["distance"][()][keep] if "distance" in h5 else np.full(keep.sum(), np.nan))
-    gt = np.concatenate(gt)
-    d = np.concatenate(dist)
-    m = evaluate_poses(np.broadcast_to(pose, gt.shape), gt, body, distances=d if np.isfinite(d).all() else None)
+    class ConstantPose(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.register_buffer("rotmats", torch.as_tensor(rotmats, dtype=torch.float32))
+
+        def forward(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
+            return {"rotmats": self.rotmats.expand(*points.shape[:2], 24, 3, 3)}
+
+    ds = WindowDataset(list(data.test), data_cfg)
+    got = collect_poses(ConstantPose(), ds, 64, torch.device("cpu"), progress=False)
+    v, d = got["valid"], got["distance"][got["valid"]]
+    m = evaluate_poses(got["pose"][v], got["gt_pose"][v], body, distances=d if np.isfinite(d).all() else None)
     return {"name": name, "official": m, "unpadded": m}
 
 

@@ -30,6 +30,7 @@ class SensorStudyConfig:
     train: Path = Path("configs/train/tiny.yaml")
     train_overrides: dict[str, Any] = field(default_factory=dict)
     progress: bool = True
+    workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
     def validate(self) -> None:
         if len(self.sensors) < 2 or len(set(self.sensors)) != len(self.sensors):
@@ -44,6 +45,7 @@ class DistanceStudyConfig:
     train: Path = Path("configs/train/tiny.yaml")
     train_overrides: dict[str, Any] = field(default_factory=dict)
     progress: bool = True
+    workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
 
 @dataclasses.dataclass
@@ -57,6 +59,7 @@ class FractionStudyConfig:
     fractions: list[float] = field(default_factory=lambda: [0.01, 0.1, 1.0], metadata=rng(0.0, 1.0, lo_open=True))
     freeze_encoder: bool = False
     progress: bool = True
+    workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
 
 @dataclasses.dataclass
@@ -68,6 +71,7 @@ class AblationStudyConfig:
     # Row label → dotted train-config overrides (e.g. {model.temporal: gru_only}).
     variants: dict[str, dict[str, Any]] = field(default_factory=lambda: {"P++ / ST-GCN (full)": {}})
     progress: bool = True
+    workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
     def validate(self) -> None:
         if not self.variants:
@@ -85,7 +89,7 @@ def _slug(text: str) -> str:
 def run_sensors(cfg: SensorStudyConfig) -> Path:
     from lidarcap import report
 
-    runner = Runner(cfg.out, cfg.progress)
+    runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
     data = {s: runner.simulate(f"sensor-{_slug(s)}", cfg.simulate, {"sensor": s}) for s in cfg.sensors}
     matrix = np.full((len(cfg.sensors), len(cfg.sensors)), np.nan)
     for i, a in enumerate(cfg.sensors):
@@ -108,7 +112,7 @@ def run_sensors(cfg: SensorStudyConfig) -> Path:
 def run_distance(cfg: DistanceStudyConfig) -> Path:
     from lidarcap import report
 
-    runner = Runner(cfg.out, cfg.progress)
+    runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
     data = _domain(runner, "data", cfg.data)
     model = runner.train("model", cfg.train, data, overrides=cfg.train_overrides)
     ev = runner.evaluate("model-on-test", model, data)
@@ -143,7 +147,7 @@ def run_distance(cfg: DistanceStudyConfig) -> Path:
 def run_fraction(cfg: FractionStudyConfig) -> Path:
     from lidarcap import report
 
-    runner = Runner(cfg.out, cfg.progress)
+    runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
     source = _domain(runner, "source", cfg.source)
     target = _domain(runner, "target", cfg.target)
     pre = runner.train("pretrain", cfg.train, source, overrides=cfg.train_overrides)
@@ -177,7 +181,7 @@ def run_fraction(cfg: FractionStudyConfig) -> Path:
 def run_ablation(cfg: AblationStudyConfig) -> Path:
     from train.evaluate import markdown_table
 
-    runner = Runner(cfg.out, cfg.progress)
+    runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
     data = _domain(runner, "data", cfg.data)
     rows = []
     for label, overrides in cfg.variants.items():

@@ -238,3 +238,61 @@ def test_config_validation():
     with pytest.raises(ConfigError, match="dropout_min_keep"):
         from_dict(DataConfig, {"num_points": 32, "augment": {"enabled": True}})
     assert dataclasses.asdict(DataConfig())["fraction"] == 1.0
+
+
+def test_bearing_view_turns_window_so_sensor_lies_behind_minus_x(body_split):
+    body, path = body_split
+    plain = WindowDataset([path], DataConfig(), train=False)
+    view = WindowDataset([path], DataConfig(view="bearing"), train=False)
+    with h5py.File(path, "r") as h5:
+        trans = h5["trans"][()]
+    for w in (0, 3):
+        a, b = plain[w], view[w]
+        sl = slice(16 * w, 16 * w + 16)
+        mean = trans[sl].mean(0)
+        yaw = float(b["view_yaw"])
+        assert np.isclose(yaw, np.arctan2(mean[1], mean[0]), atol=1e-6)
+        assert float(a["view_yaw"]) == 0.0
+        # The sensor (the origin of the data) seen from the person: straight along -x.
+        c, s = np.cos(-yaw), np.sin(-yaw)
+        to_sensor = -mean[:2]
+        turned = np.array([c * to_sensor[0] - s * to_sensor[1], s * to_sensor[0] + c * to_sensor[1]])
+        assert turned[0] < 0 and abs(turned[1]) < 1e-6 * np.linalg.norm(turned)
+        # Labels stay a body: posing the turned root orientation gives the turned joints,
+        # and the turned points lie on that posed body.
+        pose = b["pose"].numpy().astype(float).copy()
+        np.testing.assert_allclose(pose, a["pose"].numpy(), atol=1e-6)   # `pose` stays in data axes
+        pose[:, :3] = Rotation.from_matrix(b["rotmats"][:, 0].numpy().astype(float)).as_rotvec()
+        posed = body.forward(pose)
+        np.testing.assert_allclose(b["joints"].numpy(), posed.joints, atol=2e-5)
+        d = np.linalg.norm(b["points"].numpy()[:, :, None] - posed.vertices[:, None], axis=-1).min(-1)
+        assert d.max() < 0.06
+
+
+def test_predict_turns_outputs_back_to_data_axes(body_split):
+    """An oracle that answers with the turned targets must come out of `predict` as the
+    targets in the data's axes."""
+    import torch
+
+    from train.loop import predict
+
+    _, path = body_split
+    plain = WindowDataset([path], DataConfig(), train=False)
+    view = WindowDataset([path], DataConfig(view="bearing"), train=False)
+    answers = iter([view[i] for i in range(len(view))])
+
+    class Oracle(torch.nn.Module):
+        def forward(self, points):
+            items = [next(answers) for _ in range(len(points))]
+            for it, p in zip(items, points):
+                assert torch.equal(it["points"], p)
+            return {"rotmats": torch.stack([it["rotmats"] for it in items]),
+                    "joints": torch.stack([it["joints"] for it in items])}
+
+    outs = list(predict(Oracle(), view, 3, torch.device("cpu"), progress=False))
+    rot = torch.cat([o["rotmats"] for o, _ in outs])
+    joints = torch.cat([o["joints"] for o, _ in outs])
+    want_rot = torch.stack([plain[i]["rotmats"] for i in range(len(plain))])
+    want_joints = torch.stack([plain[i]["joints"] for i in range(len(plain))])
+    torch.testing.assert_close(rot, want_rot, atol=2e-6, rtol=0)
+    torch.testing.assert_close(joints, want_joints, atol=2e-6, rtol=0)

@@ -17,6 +17,18 @@ Normalisation (`normalize`):
 Distinct points are used because the 512-point rule repeats points unevenly
 (§2.1), which would pull a plain mean of the 512 rows towards the repeated ones.
 
+View (`view`):
+- ``sensor``: the network sees the window in the data's (sensor) axes, as the
+  official code. Once the points are re-centred nothing tells where the sensor
+  was, so the network must read the body's heading from the shape of a sparse
+  one-sided scan.
+- ``bearing``: the window is turned about the vertical through the pelvis by
+  minus the person's bearing from the sensor (the azimuth of the window's mean
+  `offset`, known at test time from the points themselves), so the sensor always
+  lies on the same side of the input. Targets are turned alike, and
+  `train.loop.predict` turns the outputs back (`view_yaw` in each item).
+`pose` in an item stays in the data's axes (augmented in training).
+
 Augmentation (training only, off by default as in the official config), in order:
 rotation about the vertical (z) axis, applied to points, root orientation and
 joints alike; scale U(lo, hi) of the points (labels are β = 0 joints, so they stay);
@@ -71,6 +83,7 @@ class DataConfig:
     train: list[Path] = field(default_factory=list)
     val: list[Path] = field(default_factory=list)
     normalize: str = field(default="trans", metadata=choice("trans", "centroid"))
+    view: str = field(default="sensor", metadata=choice("sensor", "bearing"))
     # Points per frame fed to the network; below 512 each frame's distinct points
     # are re-fixed to this count with the official rule (small test configs).
     num_points: int = field(default=NUM_POINTS, metadata=rng(1, NUM_POINTS))
@@ -246,6 +259,10 @@ class WindowDataset(torch.utils.data.Dataset):
         if self.augment is not None:
             x, rotmats, joints = self._augment(x, rotmats, joints, rs)
             pose[:, :3] = matrix_to_axis_angle(rotmats[:, 0])
+        yaw = 0.0
+        if self.cfg.view == "bearing":
+            yaw = float(np.arctan2(offset[:, 1].mean(), offset[:, 0].mean()))
+            x, rotmats, joints = self._turn(x, rotmats, joints, -yaw)
         f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))  # noqa: E731
         return {
             "points": f32(x), "rotmats": f32(rotmats), "joints": f32(joints), "pose": f32(pose),
@@ -255,22 +272,27 @@ class WindowDataset(torch.utils.data.Dataset):
             "seq_id": torch.from_numpy(s.seq_id[sl].copy()),
             "frame_id": torch.from_numpy(s.frame_id[sl].copy()),
             "window": torch.tensor(i, dtype=torch.long),
+            "view_yaw": torch.tensor(yaw, dtype=torch.float32),
         }
+
+    def _turn(self, x: np.ndarray, rotmats: np.ndarray, joints: np.ndarray,
+              angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Turn a window by `angle` about the vertical through the pelvis.
+
+        That is exactly a new root orientation R·R0 with the same trans; with
+        centroid input the pivot is irrelevant (re-centred)."""
+        R = rotation_z(angle)
+        pelvis = joints[:, :1, :]
+        pivot = pelvis if self.cfg.normalize == "trans" else np.zeros_like(pelvis)
+        rotmats = rotmats.copy()
+        rotmats[:, 0] = R @ rotmats[:, 0]
+        return (x - pivot) @ R.T + pivot, rotmats, (joints - pelvis) @ R.T + pelvis
 
     def _augment(self, x: np.ndarray, rotmats: np.ndarray, joints: np.ndarray,
                  rs: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a = self.augment
-        # One rotation per window keeps the motion coherent. Rotating the body about
-        # the vertical through its pelvis is exactly a new root orientation R·R0 with
-        # the same trans; with centroid input the pivot is irrelevant (re-centred).
-        angle = np.deg2rad(a.rotate_z_deg) * rs.uniform(-1.0, 1.0)
-        R = rotation_z(angle)
-        pelvis = joints[:, :1, :]
-        pivot = pelvis if self.cfg.normalize == "trans" else np.zeros_like(pelvis)
-        x = (x - pivot) @ R.T + pivot
-        joints = (joints - pelvis) @ R.T + pelvis
-        rotmats = rotmats.copy()
-        rotmats[:, 0] = R @ rotmats[:, 0]
+        # One rotation per window keeps the motion coherent.
+        x, rotmats, joints = self._turn(x, rotmats, joints, np.deg2rad(a.rotate_z_deg) * rs.uniform(-1.0, 1.0))
         x = x * rs.uniform(a.scale[0], a.scale[1])
         t, n, _ = x.shape
         ratio = rs.uniform(0.0, a.dropout_max, size=(t, 1))

@@ -88,35 +88,44 @@ def plot_per_distance(bins: list[dict], title: str) -> bytes:
     return buf.getvalue()
 
 
+def collect_poses(model, ds, batch_size: int, device, amp: bool = False,
+                  progress: bool = True) -> dict[str, np.ndarray]:
+    """Over the frames of the windows of `ds`, in order: predicted `rotmats` (W, T, 24, 3, 3)
+    and `pose` (F, 72), ground truth `gt_pose` (F, 72), all in the data's axes, and
+    `valid`, `distance` (F,)."""
+    import torch
+
+    from train.loop import predict
+    from train.rotations import rotmats_to_pose
+
+    rot, gt_pose, valid, dist = [], [], [], []
+    for pred, batch in predict(model, ds, batch_size, device, amp, progress):
+        rot.append(pred["rotmats"].double())
+        gt_pose.append(batch["pose"].double())
+        valid.append(batch["valid"])
+        dist.append(batch["distance"].double())
+    rotmats = torch.cat(rot)
+    return {"rotmats": rotmats.numpy(), "pose": rotmats_to_pose(rotmats).reshape(-1, 72).numpy(),
+            "gt_pose": torch.cat(gt_pose).reshape(-1, 72).numpy(),
+            "valid": torch.cat(valid).reshape(-1).numpy(), "distance": torch.cat(dist).reshape(-1).numpy()}
+
+
 def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out: str | Path, *,
                         normalize: str | None = None, body: str | None = None, device: str = "auto",
                         batch_size: int = 16, amp: bool = False, progress: bool = True,
                         joints: str = "regressed") -> EvalReport:
     """`joints`: 'regressed' (J_regressor @ posed vertices, the official protocol) or
     'skeleton' (the body's posed skeleton joints, as this project's simulator labels)."""
-    import torch
-
     from motions.body import load_body_model
     from train.data import WindowDataset
-    from train.loop import model_from_checkpoint, predict, resolve_device
+    from train.loop import model_from_checkpoint, resolve_device
     from train.metrics import evaluate_poses
-    from train.rotations import rotmats_to_pose
 
     model, cfg = model_from_checkpoint(checkpoint)
     data_cfg = cfg.data if normalize is None else dataclasses.replace(cfg.data, normalize=normalize)
     ds = WindowDataset(list(data), data_cfg, seed=cfg.seed, train=False)
-    dev = resolve_device(device)
-    rot, gt_pose, valid, dist = [], [], [], []
-    for pred, batch in predict(model, ds, batch_size, dev, amp, progress):
-        rot.append(pred["rotmats"].double())
-        gt_pose.append(batch["pose"].double())
-        valid.append(batch["valid"])
-        dist.append(batch["distance"].double())
-    rotmats = torch.cat(rot)                                  # (W, T, 24, 3, 3)
-    pred_pose = rotmats_to_pose(rotmats).reshape(-1, 72).numpy()
-    gt = torch.cat(gt_pose).reshape(-1, 72).numpy()
-    valid_np = torch.cat(valid).reshape(-1).numpy()
-    dist_np = torch.cat(dist).reshape(-1).numpy()
+    got = collect_poses(model, ds, batch_size, resolve_device(device), amp, progress)
+    pred_pose, gt, valid_np, dist_np = got["pose"], got["gt_pose"], got["valid"], got["distance"]
     metrics_body = load_body_model(body if body is not None else cfg.body)
     # The official numbers include the end-padding frames (lidarcap.md §1.4); the
     # second set leaves them out, so repeated frames do not flatter the accel error.
@@ -146,6 +155,6 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out:
         [{"label": "all", **unpadded}], label + " (no distances in the data)"))
     with atomic_path(files[3]) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, pred_rotmats=rotmats.numpy(), pred_pose=pred_pose, gt_pose=gt,
+            np.savez_compressed(fh, pred_rotmats=got["rotmats"], pred_pose=pred_pose, gt_pose=gt,
                                 valid=valid_np, distance=dist_np)
     return EvalReport(metrics=report, table=table, files=files)

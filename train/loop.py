@@ -546,7 +546,8 @@ def _diverged_message(epoch: int, step: int | None, total, parts: dict, last: Pa
 @torch.no_grad()
 def predict(model: nn.Module, ds: WindowDataset, batch_size: int, device: torch.device,
             amp: bool = False, progress: bool = True) -> Iterator[tuple[dict, dict]]:
-    """Yield (model outputs, batch) on CPU for the windows of `ds` in order."""
+    """Yield (model outputs, batch) on CPU for the windows of `ds` in order, the
+    outputs turned back into the data's axes when the input was turned (`view`)."""
     from tqdm import tqdm
 
     model.eval().to(device)
@@ -554,7 +555,24 @@ def predict(model: nn.Module, ds: WindowDataset, batch_size: int, device: torch.
     for batch in tqdm(loader, desc="evaluate", unit="batch", disable=not progress, leave=False):
         with autocast(device, amp):
             out = model(batch["points"].to(device))
-        yield {k: v.float().cpu() for k, v in out.items()}, batch
+        out = {k: v.float().cpu() for k, v in out.items()}
+        yield turn_outputs(out, batch["view_yaw"]), batch
+
+
+def turn_outputs(out: dict[str, torch.Tensor], yaw: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Outputs turned by `yaw` (B,) about the vertical through each frame's pelvis."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    zero, one = torch.zeros_like(yaw), torch.ones_like(yaw)
+    R = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], dim=-1).reshape(-1, 1, 3, 3)
+    turned = dict(out)
+    rot = out["rotmats"].clone()
+    rot[:, :, 0] = R @ rot[:, :, 0]
+    turned["rotmats"] = rot
+    for key in ("joints", "joints_stage1"):
+        if key in out:
+            pelvis = out[key][:, :, :1]
+            turned[key] = (out[key] - pelvis) @ R.transpose(-1, -2) + pelvis
+    return turned
 
 
 # ---------------------------------------------------------------------------
