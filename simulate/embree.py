@@ -277,12 +277,14 @@ class Scene:
         ray = np.arange(n)
         lane = (ray // _LANES) * (_ROWS * _LANES) + ray % _LANES
         out = lane + _LANES * np.array([[_TFAR], [_GEOM], [_PRIM]])
+        # The arguments of each rtcIntersect16 call (valid mask, scene, packet, no args).
+        calls = [(self._valid_args[_LANES], self._scene_arg, a, None) for a in self._packet_args[:npk - 1]]
+        calls.append((self._valid_args[n - (npk - 1) * _LANES], self._scene_arg, self._packet_args[npk - 1], None))
         plan = self._plans[n] = (
             stage[:n, _ORG:_ORG + 3], stage[:n, _DIR:_DIR + 3],
             self._packets_u.reshape(-1, _ROWS, _LANES)[:npk, :_GEOM + 1],
             stage.view(np.uint32)[:npk * _LANES].reshape(npk, _LANES, _GEOM + 1).transpose(0, 2, 1),
-            out, self._packet_args[:npk - 1], self._valid_args[n - (npk - 1) * _LANES],
-            self._packet_args[npk - 1])
+            out, calls)
         return plan
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray, tnear: float = 0.0,
@@ -298,7 +300,7 @@ class Scene:
         if n == 0:
             return np.empty(0, np.float32), np.empty(0, np.uint32), np.empty(0, np.uint32)
         plan = self._plans.get(n) or self._plan(n)
-        org, dir_, packets, staged, out, heads, tail_valid, tail = plan
+        org, dir_, packets, staged, out, calls = plan
         org[...] = origins
         dir_[...] = dirs
         if (tnear, tfar) != self._stage_span:
@@ -307,10 +309,9 @@ class Scene:
             self._tfar_bits = np.float32(tfar).view(np.uint32)
             self._finite_tfar = bool(self._tfar_bits != _INF_BITS)
         packets[...] = staged
-        fn, scene, full = self._intersect16, self._scene_arg, self._valid_args[_LANES]
-        for packet in heads:
-            fn(full, scene, packet, None)
-        fn(tail_valid, scene, tail, None)
+        fn = self._intersect16
+        for args in calls:
+            fn(*args)
         # Embree writes tfar and the hit fields only on a hit: a miss keeps tfar as set
         # and geomID = INVALID_ID. One gather copies t, geomID and primID out.
         res = self._packets_u[out]

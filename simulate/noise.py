@@ -159,9 +159,11 @@ def noisy_range(cfg: NoiseConfig, reported: np.ndarray, bias: np.ndarray, gen: n
     """Reported ranges with the per-laser `bias` (N,), Gaussian noise and quantisation."""
     out = reported + bias
     if cfg.range_sigma_m > 0:
-        out = out + gen.normal(0.0, cfg.range_sigma_m, len(reported))
+        out += gen.normal(0.0, cfg.range_sigma_m, len(reported))
     if cfg.quantize and resolution > 0:
-        out = np.round(out / resolution) * resolution
+        # rint is what np.round does for 0 decimals, without its Python layers.
+        out = np.rint(out / resolution, out=out)
+        out *= resolution
     return out
 
 

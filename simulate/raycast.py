@@ -41,10 +41,10 @@ class Rays:
         return Rays(self.origins[idx], self.dirs[idx], self.beam[idx], self.column[idx], self.time[idx])
 
 
-def _directions(azimuth: np.ndarray, cos_el: np.ndarray, sin_el: np.ndarray) -> np.ndarray:
-    out = np.empty((len(azimuth), 3))
-    np.multiply(cos_el, np.cos(azimuth), out=out[:, 0])
-    np.multiply(cos_el, np.sin(azimuth), out=out[:, 1])
+def _directions(cos_az: np.ndarray, sin_az: np.ndarray, cos_el: np.ndarray, sin_el: np.ndarray) -> np.ndarray:
+    out = np.empty((len(cos_az), 3))
+    np.multiply(cos_el, cos_az, out=out[:, 0])
+    np.multiply(cos_el, sin_az, out=out[:, 1])
     out[:, 2] = sin_el
     return out
 
@@ -53,13 +53,13 @@ def _spinning_rays(sensor: Sensor, beam: np.ndarray, column: np.ndarray) -> Rays
     ba = sensor.beam_arrays
     time = column * sensor.column_period + ba["time_offset"][beam]
     az = ba["beta"][beam] - sensor.azimuth_step * column
-    dirs = _directions(az, ba["cos_elevation"][beam], ba["sin_elevation"][beam])
+    c, s = np.cos(az), np.sin(az)
+    dirs = _directions(c, s, ba["cos_elevation"][beam], ba["sin_elevation"][beam])
     if sensor.max_origin_radius == 0.0:
         origins = np.zeros((len(beam), 3))
     else:
         # Beam origins turn with the head: Rz(azimuth) @ origin.
         o = ba["origin"][beam]
-        c, s = np.cos(az), np.sin(az)
         origins = np.empty_like(o)
         origins[:, 0] = c * o[:, 0] - s * o[:, 1]
         origins[:, 1] = s * o[:, 0] + c * o[:, 1]
@@ -72,8 +72,8 @@ def _pattern_rays(sensor: Sensor, frame_index: int, idx: np.ndarray | None = Non
     n = sensor.pattern.rays_per_frame
     col = np.arange(n) if idx is None else idx
     rows = (frame_index * n + col) % len(pat)
-    el = pat[rows, 1]
-    dirs = _directions(pat[rows, 0], np.cos(el), np.sin(el))
+    el, az = pat[rows, 1], pat[rows, 0]
+    dirs = _directions(np.cos(az), np.sin(az), np.cos(el), np.sin(el))
     return Rays(np.zeros((len(col), 3)), dirs, np.zeros(len(col), np.int64), col,
                 col / (n * sensor.rate_hz))
 
@@ -115,7 +115,7 @@ def _box_margin(sensor: Sensor, lo, hi, extra: float) -> float:
     """Angular margin (rad): beam origins sit off the lidar axis, so a ray can
     reach a point whose direction from the lidar origin differs by up to
     asin(|origin| / distance). `extra` adds beam divergence."""
-    nearest = math.sqrt(sum(max(float(l), 0.0, -float(h)) ** 2 for l, h in zip(lo, hi)))
+    nearest = math.sqrt(sum(max(l, 0.0, -h) ** 2 for l, h in zip(lo, hi)))
     r0 = sensor.max_origin_radius
     if nearest <= r0 * 1.01 + 1e-9:
         return math.pi
@@ -124,6 +124,8 @@ def _box_margin(sensor: Sensor, lo, hi, extra: float) -> float:
 
 def culled_rays(sensor: Sensor, lo, hi, frame_index: int = 0, extra_margin: float = 0.0) -> Rays:
     """The rays of one frame that can hit anything inside the lidar-frame box [lo, hi]."""
+    # Python floats: the scalar maths below costs ~10x more on numpy scalars.
+    lo, hi = np.asarray(lo, np.float64).tolist(), np.asarray(hi, np.float64).tolist()
     margin = _box_margin(sensor, lo, hi, extra_margin)
     a0, a1, e0, e1 = angular_box(lo, hi)
     e0, e1 = e0 - margin, e1 + margin
@@ -139,24 +141,24 @@ def culled_rays(sensor: Sensor, lo, hi, frame_index: int = 0, extra_margin: floa
             centre = 0.5 * (a0 + a1)
             half = 0.5 * (a1 - a0) + margin
             keep &= np.abs((pat[rows, 0] - centre + math.pi) % TWO_PI - math.pi) <= half
-        return _pattern_rays(sensor, frame_index, np.flatnonzero(keep))
+        return _pattern_rays(sensor, frame_index, keep.nonzero()[0])
 
     ba = sensor.beam_arrays
     el = ba["elevation"]
-    beams = np.flatnonzero((el >= e0) & (el <= e1))
+    beams = ((el >= e0) & (el <= e1)).nonzero()[0]
     lo_c, hi_c = sensor.column_window or (0, sensor.columns - 1)
     if full_az or len(beams) == 0:
         cols = np.arange(lo_c, hi_c + 1)
         return _spinning_rays(sensor, np.repeat(beams, len(cols)), np.tile(cols, len(beams)))
     # alpha(b, c) = beta_b - step * c; find c with alpha in [a0 - m, a1 + m] modulo 2 pi.
     step = sensor.azimuth_step
-    beta = ba["beta"][beams]
+    beta = ba["beta"][beams][:, None]
     lo_a, hi_a = a0 - margin, a1 + margin
     if step < 0:
         lo_a, hi_a = hi_a, lo_a
     # Candidate wraps k: alpha = target + 2 pi k for targets within one turn of beta.
-    k = _WRAPS + np.floor((beta[:, None] - 0.5 * (a0 + a1)) / TWO_PI)
-    shift = beta[:, None] - TWO_PI * k
+    k = _WRAPS + np.floor((beta - 0.5 * (a0 + a1)) / TWO_PI)
+    shift = beta - TWO_PI * k
     c_first = np.maximum(np.ceil((shift - hi_a) / step), lo_c)
     c_last = np.minimum(np.floor((shift - lo_a) / step), hi_c)
     counts = np.maximum(c_last - c_first + 1, 0).astype(np.int64).ravel()
@@ -208,7 +210,7 @@ class Keyframes:
     def __init__(self, vertices: np.ndarray, times: np.ndarray):
         self.vertices = vertices
         self.times = times
-        self.deltas = np.diff(vertices, axis=0)
+        self.deltas = vertices[1:] - vertices[:-1]
 
     def segment(self, t: float) -> tuple[int, float]:
         """(j, w): the vertices at t are vertices[j] + w * deltas[j]."""
@@ -243,7 +245,7 @@ class Keyframes:
         # Largest displacement per segment; a matrix-vector product sums the squares fastest.
         step = np.sqrt(((d * d) @ np.ones(3, d.dtype)).max(axis=1))
         # Headroom for the rounding of a float32 sum of squares.
-        return float(np.max(step / np.diff(self.times))) * (1.0 + 1e-5)
+        return float((step / (self.times[1:] - self.times[:-1])).max()) * (1.0 + 1e-5)
 
 
 def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.ndarray, dirs: np.ndarray,
@@ -254,16 +256,24 @@ def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.
 
     Returns the hits, the time bin of each ray and each bin's cast time.
     """
+    bins, mids = time_bins(times, max(k.max_speed() for _, k in movers), tolerance)
+    if len(mids) == 1:      # the usual case: the whole frame cast at one time
+        _pose(scene, movers, mids[0])
+        d, g, p = scene.intersect(origins, dirs, tnear, tfar)
+        return Hits(d.astype(np.float64), g, p), bins, mids
     n = len(times)
     dist = np.full(n, np.inf)
     geom = np.full(n, INVALID_ID, dtype=np.uint32)
     prim = np.zeros(n, dtype=np.uint32)
-    bins, mids = time_bins(times, max(k.max_speed() for _, k in movers), tolerance)
     for b, t in enumerate(mids):
-        for gid, keys in movers:
-            keys.write(*keys.segment(t), out=scene.vertex_buffer(gid))
-            scene.vertices_changed(gid)
-        sel = np.flatnonzero(bins == b) if len(mids) > 1 else slice(None)
-        d, g, p = scene.intersect(origins[sel], dirs[sel], tnear, tfar)
-        dist[sel], geom[sel], prim[sel] = d, g, p
+        _pose(scene, movers, t)
+        sel = (bins == b).nonzero()[0]
+        dist[sel], geom[sel], prim[sel] = scene.intersect(origins[sel], dirs[sel], tnear, tfar)
     return Hits(dist, geom, prim), bins, mids
+
+
+def _pose(scene: Scene, movers: list[tuple[int, Keyframes]], t: float) -> None:
+    """Every moving mesh at time t in the scene (refit at the next query)."""
+    for gid, keys in movers:
+        keys.write(*keys.segment(t), out=scene.vertex_buffer(gid))
+        scene.vertices_changed(gid)

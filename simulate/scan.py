@@ -11,6 +11,7 @@ holds that state explicitly for callers that prefer it.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import OrderedDict
 from typing import Any, Sequence
 
@@ -143,6 +144,8 @@ class Scanner:
                 self.scene.add_mesh(v, f)
         # Triangle corners of the static meshes, for exact float64 hit distances.
         self._extra_tris = [v[f] if v.ndim == 2 else None for v, f, _ in self.extras]
+        self._faces = [self.faces] + [f for _, f, _ in self.extras]     # by geometry id
+        self._refl: tuple | None = None
 
     def matches(self, faces: np.ndarray, num_vertices: int, extra_meshes: Sequence[Any] | None) -> bool:
         extra_meshes = list(extra_meshes or ())
@@ -166,56 +169,53 @@ class Scanner:
         keyframes, key_times = _keyframes(vertices, times, self.num_vertices)
         movers = [(self.body_id, Keyframes(keyframes, key_times))] + self._movers(extra_vertices, key_times)
         cfg = resolve_noise(sensor, noise)
-        world_from_sensor = _check_pose(pose)
-        world_from_lidar = world_from_sensor @ sensor.lidar_to_sensor_matrix
-        R, t = world_from_lidar[:3, :3], world_from_lidar[:3, 3]
+        consts = _sensor_constants(sensor)
+        R, t = consts.lidar_in_world(pose)
+        fp = _footprint(cfg)
 
-        offsets, weights = nz.footprint_offsets(cfg) if cfg is not None else (np.zeros((1, 2)), np.ones(1))
         # Reducing an (N,3) array along axis 0 is ~50x slower in numpy than over rows.
         cols = np.ascontiguousarray(keyframes.reshape(-1, 3).T)
         lo_w, hi_w = cols.min(axis=1), cols.max(axis=1)
         # min/max propagate NaN and inf, so this checks every vertex.
-        if not (np.all(np.isfinite(lo_w)) and np.all(np.isfinite(hi_w))):
+        if not (np.isfinite(lo_w).all() and np.isfinite(hi_w).all()):
             raise InputError("vertices: contain NaN or inf")
         if cull:
             corners = np.where(_CORNERS, hi_w, lo_w)
             c_l = (corners - t) @ R                    # lidar frame: R^T (p - t)
-            spread = float(np.abs(offsets).max()) if cfg is not None else 0.0
-            rays = culled_rays(sensor, c_l.min(axis=0), c_l.max(axis=0), frame_index,
-                               extra_margin=np.sqrt(2.0) * spread)
+            rays = culled_rays(sensor, c_l.min(axis=0), c_l.max(axis=0), frame_index, extra_margin=fp.margin)
         else:
             rays = frame_rays(sensor, frame_index)
         if len(rays) == 0:
             return Scan.empty()
 
-        dist, power, label, offset = self._cast(sensor, rays, R, t, movers, cfg, offsets, weights,
+        dist, power, label, offset = self._cast(sensor, consts, rays, R, t, movers, cfg, fp,
                                                 reflectivity, motion_tolerance_m)
-        got = np.isfinite(dist)
-        rays, dist, power, label, offset = rays.take(got), dist[got], power[got], label[got], offset[got]
+        # The returns, then (after noise) those reported: indices into `rays`, which are
+        # gathered once at the end.
+        got = np.isfinite(dist).nonzero()[0]
+        dist, power, label, offset = dist[got], power[got], label[got], offset[got]
         reported = dist + offset
         if cfg is not None:
-            gen = np.random.default_rng(seed)
+            gen = np.random.Generator(np.random.PCG64(seed))      # = default_rng(seed), 3 us sooner
             # Fixed draw order (drop, range, intensity) over the returns, so a seed fixes the frame.
             u = gen.random(len(dist))
-            reported = nz.noisy_range(cfg, reported, _laser_bias(sensor, cfg)[rays.beam], gen,
+            reported = nz.noisy_range(cfg, reported, fp.bias(sensor)[rays.beam[got]], gen,
                                       sensor.range_resolution_m)
             inten = nz.intensity(sensor.intensity, power, dist)
             if cfg.intensity_sigma > 0:
                 inten = np.clip(inten + gen.normal(0.0, cfg.intensity_sigma, len(inten)), 0.0, 1.0)
             keep = (u < nz.detection_probability(cfg, power))
+            keep &= (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
         else:
             inten = nz.intensity(sensor.intensity, power, dist)
-            keep = np.ones(len(dist), bool)
-        keep &= (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
-        rays, reported, inten, label, offset = (rays.take(keep), reported[keep], inten[keep], label[keep],
-                                                offset[keep])
+            keep = (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
+        reported, inten, label, offset = reported[keep], inten[keep], label[keep], offset[keep]
+        ray = got[keep]
         # The point sits along the beam at the reported range (noise moves it along the beam).
-        p_l = rays.origins + (reported - offset)[:, None] * rays.dirs
-        L = sensor.lidar_to_sensor_matrix
-        ring = sensor.beam_arrays["ring"][rays.beam] if sensor.kind == "spinning" \
-            else np.zeros(len(rays), np.int64)
-        return Scan(p_l @ L[:3, :3].T + L[:3, 3], ring.astype(np.int32), rays.column.astype(np.int32),
-                    rays.time.astype(np.float64), reported, inten, label.astype(np.int32))
+        p_l = rays.origins[ray] + (reported - offset)[:, None] * rays.dirs[ray]
+        ring = consts.ring[rays.beam[ray]] if consts.ring is not None else np.zeros(len(ray), np.int32)
+        return Scan(p_l @ consts.rotation_t + consts.translation, ring, rays.column[ray].astype(np.int32),
+                    rays.time[ray].astype(np.float64, copy=False), reported, inten, label.astype(np.int32))
 
     def _movers(self, extra_vertices: Sequence[np.ndarray] | None,
                 key_times: np.ndarray) -> list[tuple[int, Keyframes]]:
@@ -235,63 +235,76 @@ class Scanner:
             out.append((i + 1, Keyframes(v, key_times[:len(v)])))
         return out
 
-    def _cast(self, sensor: Sensor, rays: Rays, R: np.ndarray, t: np.ndarray,
-              movers: list[tuple[int, Keyframes]], cfg: nz.NoiseConfig | None, offsets: np.ndarray,
-              weights: np.ndarray, reflectivity: float | None, tolerance: float):
+    def _cast(self, sensor: Sensor, consts: "_SensorConstants", rays: Rays, R: np.ndarray, t: np.ndarray,
+              movers: list[tuple[int, Keyframes]], cfg: nz.NoiseConfig | None, fp: "_Footprint",
+              reflectivity: float | None, tolerance: float):
         """One return per ray: distance from the beam origin (inf = none), return
         power, label, and the beam's range offset."""
-        s = len(offsets)
-        sub_dirs = nz.perturb_directions(rays.dirs, offsets)
-        sub_orig = np.repeat(rays.origins, s, axis=0) if s > 1 else rays.origins
-        sub_time = np.repeat(rays.time, s) if s > 1 else rays.time
+        s = len(fp.offsets)
+        if s > 1:
+            sub_dirs = nz.perturb_directions(rays.dirs, fp.offsets)
+            sub_orig, sub_time = np.repeat(rays.origins, s, axis=0), np.repeat(rays.time, s)
+        else:
+            sub_dirs, sub_orig, sub_time = rays.dirs, rays.origins, rays.time
         o_w = sub_orig @ R.T + t
         d_w = sub_dirs @ R.T
-        offset = sensor.beam_arrays["range_offset"][rays.beam] if sensor.kind == "spinning" \
-            else np.zeros(len(rays))
+        offset = consts.range_offset[rays.beam] if consts.range_offset is not None else np.zeros(len(rays))
         # Range limits apply to the reported range; cast a little wider and filter after noise.
         tnear = max(0.0, sensor.min_range_m - float(offset.max()) - 1e-3)
         tfar = sensor.max_range_m + 1e-3
         hits, bins, mids = cast_rolling(self.scene, movers, o_w, d_w, sub_time, tnear, tfar, tolerance)
         dist, cos_inc = self._refine(o_w, d_w, hits, bins, movers, mids)
-        label = np.where(hits.geom == INVALID_ID, -1, hits.geom.astype(np.int64))
-        refl = np.array([sensor.intensity.body_reflectivity if reflectivity is None else reflectivity]
-                        + [sensor.intensity.background_reflectivity if r is None else r
-                           for _, _, r in self.extras])
-        power = nz.return_signal(refl[np.maximum(label, 0)], cos_inc, dist)
+        # geomID as int32 reads INVALID_ID as -1, the label of a miss.
+        label = hits.geom.view(np.int32).astype(np.int64)
+        # A miss (label -1) picks the last reflectivity: its power is 0 whatever the reflectivity.
+        power = nz.return_signal(self._reflectivities(sensor, reflectivity)[label], cos_inc, dist)
         if s > 1:
             dist, power, label = nz.mix_footprint(dist.reshape(-1, s), power.reshape(-1, s),
-                                                  label.reshape(-1, s), weights, cfg.mix_distance_m)
+                                                  label.reshape(-1, s), fp.weights, cfg.mix_distance_m)
         return dist, power, label, offset
+
+    def _reflectivities(self, sensor: Sensor, body: float | None) -> np.ndarray:
+        """Reflectivity per label (body, then each extra mesh), kept for the last sensor."""
+        key = (sensor, body)
+        cached = self._refl
+        if cached is None or cached[0][0] is not sensor or cached[0][1] != body:
+            self._refl = cached = (key, np.array(
+                [sensor.intensity.body_reflectivity if body is None else body]
+                + [sensor.intensity.background_reflectivity if r is None else r for _, _, r in self.extras]))
+        return cached[1]
 
     def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray,
                 movers: list[tuple[int, Keyframes]], mids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Float64 hit distances and cos(incidence) from the hit triangles' planes
-        (Embree works in float32)."""
-        dist = hits.dist.astype(np.float64)
+        """Float64 hit distances (hits.dist refined in place) and cos(incidence) from the
+        hit triangles' planes (Embree works in float32)."""
+        dist = hits.dist.astype(np.float64, copy=False)
         cos = np.zeros(len(dist))
-        hit = np.flatnonzero(hits.geom != INVALID_ID)
+        hit = (hits.geom != INVALID_ID).nonzero()[0]
         if len(hit) == 0:
             return dist, cos
-        tri = np.empty((len(hit), 3, 3))
-        g = hits.geom[hit]
-        p = hits.prim[hit].astype(np.int64)
-        faces = [self.faces] + [f for _, f, _ in self.extras]
-        for gid, keys in movers:
-            on = np.flatnonzero(g == gid)
-            if len(on) == 0:
-                continue
-            f = faces[gid]
-            if len(mids) == 1:      # the usual case: the whole frame cast at one time
-                tri[on] = keys.at(*keys.segment(mids[0]), index=f[p[on]])
-                continue
-            bb = bins[hit[on]]
-            for b in np.unique(bb):
-                sel = on[bb == b]
-                tri[sel] = keys.at(*keys.segment(mids[b]), index=f[p[sel]])
-        for k, tris in enumerate(self._extra_tris):
-            if tris is not None:
-                sel = np.flatnonzero(g == k + 1)
-                tri[sel] = tris[p[sel]]
+        p = hits.prim[hit]
+        if not self.extras and len(mids) == 1:      # the usual case: the body alone, cast at one time
+            keys = movers[0][1]
+            tri = keys.at(*keys.segment(mids[0]), index=self.faces[p]).astype(np.float64)
+        else:
+            tri = np.empty((len(hit), 3, 3))
+            g = hits.geom[hit]
+            for gid, keys in movers:
+                on = (g == gid).nonzero()[0]
+                if len(on) == 0:
+                    continue
+                f = self._faces[gid]
+                if len(mids) == 1:
+                    tri[on] = keys.at(*keys.segment(mids[0]), index=f[p[on]])
+                    continue
+                bb = bins[hit[on]]
+                for b in np.unique(bb):
+                    sel = on[bb == b]
+                    tri[sel] = keys.at(*keys.segment(mids[b]), index=f[p[sel]])
+            for k, tris in enumerate(self._extra_tris):
+                if tris is not None:
+                    sel = (g == k + 1).nonzero()[0]
+                    tri[sel] = tris[p[sel]]
         e1, e2 = (tri[:, 1] - tri[:, 0]).T, (tri[:, 2] - tri[:, 0]).T
         n = np.array([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
                       e1[0] * e2[1] - e1[1] * e2[0]])
@@ -333,7 +346,8 @@ def _contiguous(v: np.ndarray) -> np.ndarray:
 
 def _check_times(times: Any, k: int) -> np.ndarray:
     t = np.asarray(times, dtype=np.float64).reshape(-1)
-    if t.shape != (k,) or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    tl = t.tolist()         # a handful of keyframes: Python checks them faster than numpy
+    if t.shape != (k,) or not all(map(math.isfinite, tl)) or not all(a < b for a, b in zip(tl, tl[1:])):
         raise InputError(f"times: expected {k} increasing finite times in seconds, got {np.asarray(times)!r}")
     return t
 
@@ -346,6 +360,82 @@ def _laser_bias(sensor: Sensor, cfg: nz.NoiseConfig) -> np.ndarray:
     if key not in _BIAS_CACHE:
         _BIAS_CACHE[key] = nz.laser_bias(cfg, sensor.num_beams)
     return _BIAS_CACHE[key]
+
+
+# Per-frame work on ~100 rays costs ~1 us per numpy call, so what depends only on the
+# sensor or the noise settings is derived once per object (held here, so that its id
+# is not reused while cached).
+_MAX_CACHED = 8
+
+
+def _cached(cache: "OrderedDict[int, tuple]", obj: Any, build):
+    hit = cache.get(id(obj))
+    if hit is not None and hit[0] is obj:
+        return hit[1]
+    value = build(obj)
+    cache[id(obj)] = (obj, value)
+    while len(cache) > _MAX_CACHED:
+        cache.popitem(last=False)
+    return value
+
+
+class _SensorConstants:
+    """Arrays derived from a sensor's fixed fields."""
+
+    def __init__(self, sensor: Sensor):
+        L = sensor.lidar_to_sensor_matrix
+        self.matrix = L
+        self.rotation_t, self.translation = L[:3, :3].T, L[:3, 3]
+        spinning = sensor.kind == "spinning"
+        self.ring = sensor.beam_arrays["ring"].astype(np.int32) if spinning else None
+        self.range_offset = sensor.beam_arrays["range_offset"] if spinning else None
+        # The lidar in the world without a pose, computed as with one (identity @ L).
+        self._unposed = self._split(np.eye(4) @ L)
+
+    @staticmethod
+    def _split(world_from_lidar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return world_from_lidar[:3, :3], world_from_lidar[:3, 3]
+
+    def lidar_in_world(self, pose: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of world_from_lidar for a world_from_sensor `pose` (None = identity)."""
+        if pose is None:
+            return self._unposed
+        return self._split(_check_pose(pose) @ self.matrix)
+
+
+_SENSORS: "OrderedDict[int, tuple]" = OrderedDict()
+
+
+def _sensor_constants(sensor: Sensor) -> _SensorConstants:
+    return _cached(_SENSORS, sensor, _SensorConstants)
+
+
+class _Footprint:
+    """Sub-ray offsets and weights of a noise setting, the culling margin they need,
+    and the per-laser bias."""
+
+    def __init__(self, cfg: nz.NoiseConfig | None):
+        self.cfg = cfg
+        if cfg is None:
+            self.offsets, self.weights, spread = np.zeros((1, 2)), np.ones(1), 0.0
+        else:
+            self.offsets, self.weights = nz.footprint_offsets(cfg)
+            spread = float(np.abs(self.offsets).max())
+        self.margin = np.sqrt(2.0) * spread
+        self._bias: tuple | None = None
+
+    def bias(self, sensor: Sensor) -> np.ndarray:
+        if self._bias is None or self._bias[0] is not sensor:
+            self._bias = (sensor, _laser_bias(sensor, self.cfg))
+        return self._bias[1]
+
+
+_FOOTPRINTS: "OrderedDict[int, tuple]" = OrderedDict()
+_NO_NOISE = _Footprint(None)
+
+
+def _footprint(cfg: nz.NoiseConfig | None) -> _Footprint:
+    return _NO_NOISE if cfg is None else _cached(_FOOTPRINTS, cfg, _Footprint)
 
 
 _SCANNERS: "OrderedDict[int, Scanner]" = OrderedDict()
