@@ -12,8 +12,8 @@ Choices measured on the 2-core machine (benchmarks/simulate_bench.py):
 - Rays are traced 16 at a time with `rtcIntersect16` (Embree 4 has no stream
   API): about 12x the rays/s of a ctypes loop over `rtcIntersect1`. Packets are
   laid out in one numpy buffer, so the only per-packet Python work is one call.
-  (rtcIntersect8/4 for a short last packet were slower: a call costs more than
-  the idle lanes; RTC_RAY_QUERY_FLAG_COHERENT changed nothing.)
+  Packets of 8 or 4 rays took 1.3x and 2x as long on a frame's ~100 rays (a
+  call costs more than idle lanes); RTC_RAY_QUERY_FLAG_COHERENT changed nothing.
 - A culled frame casts ~100 rays, where the fixed cost of a query is as large as
   the traversal. Per batch size the views, gather indices and ctypes arguments
   are built once, so a query is two staging copies, one copy into the packets,

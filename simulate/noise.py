@@ -151,7 +151,8 @@ def detection_probability(cfg: NoiseConfig, power: np.ndarray) -> np.ndarray:
     """Probability that a return of this power is reported."""
     threshold = cfg.detect_reflectivity / cfg.detect_range_m ** 2
     z = (np.log(np.maximum(power, 1e-300)) - np.log(threshold)) / cfg.detect_softness
-    return (1.0 - cfg.drop_rate) / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+    # maximum/minimum clip as np.clip does (but for the sign of a zero, which exp ignores).
+    return (1.0 - cfg.drop_rate) / (1.0 + np.exp(-np.minimum(np.maximum(z, -50.0), 50.0)))
 
 
 def noisy_range(cfg: NoiseConfig, reported: np.ndarray, bias: np.ndarray, gen: np.random.Generator,

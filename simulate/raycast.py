@@ -37,9 +37,6 @@ class Rays:
     def __len__(self) -> int:
         return len(self.time)
 
-    def take(self, idx: np.ndarray) -> "Rays":
-        return Rays(self.origins[idx], self.dirs[idx], self.beam[idx], self.column[idx], self.time[idx])
-
 
 def _directions(cos_az: np.ndarray, sin_az: np.ndarray, cos_el: np.ndarray, sin_el: np.ndarray) -> np.ndarray:
     out = np.empty((len(cos_az), 3))

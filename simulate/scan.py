@@ -196,7 +196,7 @@ class Scanner:
         dist, power, label, offset = dist[got], power[got], label[got], offset[got]
         reported = dist + offset
         if cfg is not None:
-            gen = np.random.Generator(np.random.PCG64(seed))      # = default_rng(seed), 3 us sooner
+            gen = np.random.default_rng(seed)
             # Fixed draw order (drop, range, intensity) over the returns, so a seed fixes the frame.
             u = gen.random(len(dist))
             reported = nz.noisy_range(cfg, reported, fp.bias(sensor)[rays.beam[got]], gen,

@@ -215,3 +215,24 @@ def test_kitti_pedestrian_point_counts():
             scan = scan_mesh(s, v, man.faces, noise=True, seed=k, extra_meshes=[ground])
             counts.append(int(np.sum(scan.label == 0)))
         assert abs(np.mean(counts) - target) <= tol * target, (target, counts)
+
+
+def test_one_noise_setting_shared_by_sensors_biases_each_by_its_own_lasers():
+    """A NoiseConfig object used with sensors of 16 and 64 lasers, alternately: each scan
+    carries its own sensor's per-laser bias (drawn here from the bias seed), and a
+    repeated scan is byte-identical to the first."""
+    cfg = nz.NoiseConfig(**{**QUIET, "laser_bias_sigma_m": 0.05, "bias_seed": 4})
+    wall = _wall(10.0)
+    sensors = {name: load_sensor(name) for name in ("velodyne-vlp-16", "velodyne-hdl-64e")}
+    first = {}
+    for name in ("velodyne-vlp-16", "velodyne-hdl-64e", "velodyne-vlp-16", "velodyne-hdl-64e"):
+        s = sensors[name]
+        noisy, exact = scan_mesh(s, *wall, noise=cfg, seed=1), scan_mesh(s, *wall)
+        assert len(noisy) == len(exact) > 100
+        bias = np.random.default_rng(4).normal(0.0, 0.05, s.num_beams)
+        beam_of_ring = np.argsort(s.beam_arrays["ring"])
+        np.testing.assert_allclose(noisy.range - exact.range, bias[beam_of_ring[noisy.ring]], atol=1e-9)
+        if name in first:
+            assert noisy.range.tobytes() == first[name].range.tobytes()
+            assert noisy.points.tobytes() == first[name].points.tobytes()
+        first[name] = noisy
