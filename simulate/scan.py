@@ -265,13 +265,12 @@ class Scanner:
 
     def _reflectivities(self, sensor: Sensor, body: float | None) -> np.ndarray:
         """Reflectivity per label (body, then each extra mesh), kept for the last sensor."""
-        key = (sensor, body)
         cached = self._refl
-        if cached is None or cached[0][0] is not sensor or cached[0][1] != body:
-            self._refl = cached = (key, np.array(
+        if cached is None or cached[0] is not sensor or cached[1] != body:
+            self._refl = cached = (sensor, body, np.array(
                 [sensor.intensity.body_reflectivity if body is None else body]
                 + [sensor.intensity.background_reflectivity if r is None else r for _, _, r in self.extras]))
-        return cached[1]
+        return cached[2]
 
     def _refine(self, o: np.ndarray, d: np.ndarray, hits, bins: np.ndarray,
                 movers: list[tuple[int, Keyframes]], mids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

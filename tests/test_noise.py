@@ -236,3 +236,16 @@ def test_one_noise_setting_shared_by_sensors_biases_each_by_its_own_lasers():
             assert noisy.range.tobytes() == first[name].range.tobytes()
             assert noisy.points.tobytes() == first[name].points.tobytes()
         first[name] = noisy
+
+
+def test_intensity_follows_the_reflectivity_of_each_call():
+    """Body reflectivity changed between calls on one scanner: each frame's intensity is
+    rho * cos(incidence) * exp(-a r), with cos and r from the wall's geometry."""
+    s = load_sensor("velodyne-vlp-16")
+    wall = _wall(10.0)
+    a = s.intensity.attenuation_per_m
+    for rho in (0.2, 0.8, 0.2, 0.5):
+        scan = scan_mesh(s, *wall, reflectivity=rho)
+        r = np.linalg.norm(scan.points, axis=1)
+        assert len(scan) > 100
+        np.testing.assert_allclose(scan.intensity, rho * (10.0 / r) * np.exp(-a * r), rtol=1e-9)
