@@ -85,14 +85,12 @@ def test_tiny_config_learns(tmp_path):
 
     report = evaluate_checkpoint(tmp_path / "run" / "last.pt", [test], tmp_path / "eval", progress=False)
     ours = report.metrics["unpadded"]["mpjpe"]
-    # The same protocol for the constant mean pose, and the plain mean-joints error.
-    from train.metrics import evaluate_poses
-    from train.rotations import rotmats_to_pose
+    # The same protocol for the constant mean pose in the network's view (so it knows the
+    # person's bearing as the model does), and the plain mean-joints error.
+    from lidarcap.runner import Dataset, baseline_evaluation
 
-    mean_pose = rotmats_to_pose(mean_rot[None]).numpy().repeat(report.metrics["frames"], 0)
-    gt_pose = np.load(tmp_path / "eval" / "predictions.npz")["gt_pose"]
-    valid = np.load(tmp_path / "eval" / "predictions.npz")["valid"]
-    base_official = evaluate_poses(mean_pose[valid], gt_pose[valid], body)["mpjpe"]
+    data = Dataset(name="tiny", train=(str(train),), test=(str(test),), key="")
+    base_official = baseline_evaluation("mean", mean_rot.numpy(), data, body, cfg.data)["unpadded"]["mpjpe"]
     base_plain = 1000 * base_err / n_frames
     print(f"held-out MPJPE {ours:.1f} mm; mean pose {base_official:.1f} mm (protocol), "
           f"mean joints {base_plain:.1f} mm; loss {model_loss / len(te):.4f} vs {base_loss / len(te):.4f}")

@@ -7,10 +7,11 @@ out: runs/demo
 source: {simulate: configs/simulate/demo_source.yaml}
 target: {simulate: configs/simulate/demo_target.yaml}
 pretrain: configs/train/tiny.yaml
-pretrain_overrides: {epochs: 35}
+pretrain_overrides: {epochs: 25}
 finetune:
   fraction: 0.25
   freeze_encoder: false
   scratch: true
-  overrides: {epochs: 30}
+  overrides: {epochs: 20}
 examples: 4
+workers: 2

@@ -1,5 +1,6 @@
 # The demo's pretraining domain: OS1-128 (1024 x 10 Hz), the free body, built-in motions,
-# LiDARHuman26M's mounting heights and distance mix. 1440 train + 288 test frames.
+# LiDARHuman26M's mounting heights and distance mix. 5760 train + 576 test frames: with
+# 30 sequences instead of 120 the tiny model learned little more than the mean pose.
 seed: 1
 sensor: ouster-os1-128
 noise: true
@@ -9,8 +10,8 @@ motions:
   style:
     walking: {turning: [-30.0, 30.0]}
 subjects: {count: 6, betas_std: 1.0}
-train: {sequences: 30, frames: 48}
-test: {sequences: 6, frames: 48}
+train: {sequences: 120, frames: 48}
+test: {sequences: 12, frames: 48}
 scene:
   mount: {heights: [4.9, 5.7, 6.5], tilt_deg: [6.0, 10.0]}
   # Initial facing within ±90° of the sensor: from one side at 12-28 m a body facing away

@@ -10,8 +10,8 @@ motions:
   style:
     walking: {turning: [-40.0, 40.0]}
 subjects: {count: 4, betas_std: 1.5}
-train: {sequences: 12, frames: 48}
-test: {sequences: 6, frames: 48}
+train: {sequences: 40, frames: 48}
+test: {sequences: 12, frames: 48}
 scene:
   mount: {heights: [4.9, 5.7], tilt_deg: [8.0, 12.0]}
   # Initial facing within ±90° of the sensor: from one side at 12-28 m a body facing away

@@ -11,19 +11,19 @@
 # - 20 kinds of daily motions (§9; the paper names walking, swimming, running, phoning,
 #   bowing; the other 15 are motions.library's choice), 13 performers.
 # Not verified, set here by choice:
-# - the sensor: commonly described as a 128-beam Ouster OS1 (§8); its column count and tilt
-#   are unknown. A level OS1-128 at 1024 columns misses the feet of a person at 12 m from
-#   6.5 m up (sensors.md §6.3), so the mount is pitched down 6-10°, and 2048 columns is
-#   the densest OS1 mode.
-# - Calibration against the paper's mean of 143.5 points per frame (26,414,383 points /
-#   184,048 frames): measured with this config, the mean is about 60 points per frame
-#   (1024 columns: about 30). No OS1-128 mode reaches 143.5: the paper's figure implies
-#   about twice the angular density, e.g. an OS2-128 (0.18° beam spacing) at 2048 columns
-#   pitched down 10-20°, which gives about 117 (sensor: ouster-os2-128, tilt_deg: [10, 20]).
+# - the sensor. The paper is commonly described as using a 128-beam Ouster OS1 (§8), but
+#   its points per person are a measured fact and the sensor is not (lidarcap.md asks to
+#   calibrate the sensor against the totals). The paper's mean is 143.5 points per frame
+#   (26,414,383 points / 184,048 frames). No OS1-128 mode comes near it under the paper's
+#   distance mix: 1024 columns give about 30, 2048 columns pitched down 6-10° about 60.
+#   The denser OS2-128 (0.18° beam spacing) at 2048 columns, pitched down 10-20° so that
+#   its narrow 22.5° field of view covers people at 11-29 m from 4.9-6.5 m up, gives
+#   about 117, the closest of the presets; it is the default here. For the OS1-128
+#   reading: --set sensor=ouster-os1-128 --set scene.mount.tilt_deg=[6,10].
 # - sequence length (the real ones run 15-30 minutes), the motion mix, walking turn rates,
 #   subject shapes (β ~ N(0, 1); the real labels carry β = 0 where not fitted).
 seed: 2022
-sensor: ouster-os1-128
+sensor: ouster-os2-128
 sensor_overrides: {columns: 2048}
 noise: true
 body: free
@@ -41,7 +41,7 @@ subjects: {count: 13, betas_std: 1.0}
 train: {sequences: 500, frames: 320}
 test: {sequences: 75, frames: 320}
 scene:
-  mount: {heights: [4.9, 5.7, 6.5], height_mode: choice, tilt_deg: [6.0, 10.0]}
+  mount: {heights: [4.9, 5.7, 6.5], height_mode: choice, tilt_deg: [10.0, 20.0]}
   placement: {distance: table, range: [11.0, 29.0], azimuth_deg: [-45.0, 45.0]}
   ground: {enabled: true}
 crop: {rule: ideal}

@@ -9,10 +9,15 @@ data:
   train: [runs/simulate/tiny/lidarcap_train.hdf5]
   val: [runs/simulate/tiny/lidarcap_test.hdf5]
   normalize: trans
+  # Turn each window so the sensor lies on one side of the input: a sparse one-sided scan
+  # then tells the body's heading (demo source data at 2048 columns, 120 sequences, 25
+  # epochs: 98 mm MPJPE without the turn, 78 mm with it). Rotation augmentation stays
+  # small, or it would undo the turn.
+  view: bearing
   num_points: 64
   augment:
     enabled: true
-    rotate_z_deg: 180.0
+    rotate_z_deg: 15.0
     scale: [0.95, 1.05]
     dropout_max: 0.2
     dropout_min_keep: 40
@@ -36,6 +41,10 @@ eval_batch_size: 16
 epochs: 50
 seed: 0
 device: auto
+# One CPU thread: as fast as two on an idle 2-core machine for a network this small
+# (2.0 vs 2.0-2.3 s per epoch of 90 windows), and several times faster when other jobs
+# share the cores.
+threads: 1
 body: free
 checkpoint_dir: runs/train/tiny
 best_on: val_mpjpe
