@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -22,6 +23,21 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 import yaml
 
 from lidarcap.errors import InputError
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML with YAML 1.2 floats: PyYAML follows 1.1, where `3e-4` (no dot) is a string."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+$"),
+    list("-+0123456789."))
+
+
+def parse_yaml(text: Any) -> Any:
+    """Parse YAML text or a stream as configs are read (YAML 1.2 floats)."""
+    return yaml.load(text, Loader=_Loader)
 
 T = TypeVar("T")
 
@@ -180,7 +196,7 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError(f"{path}: config file not found")
     try:
         with open(path, encoding="utf-8") as fh:
-            return yaml.safe_load(fh)
+            return parse_yaml(fh)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
 
@@ -205,7 +221,7 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
         if not sep or not key:
             raise ConfigError(f"--set {pair!r}: expected KEY=VALUE, e.g. --set optim.lr=3e-4")
         try:
-            out[key] = yaml.safe_load(value)
+            out[key] = parse_yaml(value)
         except yaml.YAMLError as exc:
             raise ConfigError(f"--set {pair!r}: the value is not valid YAML ({exc})") from None
     return out
