@@ -41,10 +41,14 @@ class DomainConfig:
 @dataclasses.dataclass
 class FinetuneConfig:
     config: Path | None = None          # default: the pretraining config
+    # Dotted train-config keys on top of pretrain_overrides, for fine-tuning and scratch.
     overrides: dict[str, Any] = field(default_factory=dict)
     fraction: float = field(default=0.1, metadata=rng(0.0, 1.0, lo_open=True))
     freeze_encoder: bool = False
     scratch: bool = True                # also train from scratch on the same labels
+    # On top of `overrides` for the scratch run only: a fine-tuning learning rate is
+    # usually too small to train a network from its random start.
+    scratch_overrides: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclasses.dataclass
@@ -92,7 +96,8 @@ def run_pipeline(cfg: PipelineConfig) -> Path:
         runs.append(ft)
         evals.append(runner.evaluate("finetune-on-target", ft, target))
         if cfg.finetune.scratch:
-            sc = runner.train("scratch", ft_cfg, target, overrides=ft_over, fraction=cfg.finetune.fraction)
+            sc = runner.train("scratch", ft_cfg, target, overrides={**ft_over, **cfg.finetune.scratch_overrides},
+                              fraction=cfg.finetune.fraction)
             runs.append(sc)
             evals.append(runner.evaluate("scratch-on-target", sc, target))
     # Context for the numbers: the mean training pose, scored like a model.

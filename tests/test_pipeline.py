@@ -28,7 +28,8 @@ def _micro(tmp_path: Path) -> Path:
                 source={"simulate": str(sims["demo_source"])}, target={"simulate": str(sims["demo_target"])},
                 pretrain=str(ROOT / "configs/train/tiny.yaml"), pretrain_overrides={"epochs": 1, "batch_size": 2},
                 examples=2)
-    pipe["finetune"].update(fraction=0.5, overrides={"epochs": 1, "batch_size": 2})
+    pipe["finetune"].update(fraction=0.5, overrides={"epochs": 1, "batch_size": 2, "optim.lr": 2e-4},
+                            scratch_overrides={"optim.lr": 1e-3})
     path = tmp_path / "micro.yaml"
     path.write_text(yaml.safe_dump(pipe))
     return path
@@ -72,6 +73,13 @@ def test_finetune_starts_from_pretrained_weights(micro_run):
     ft = torch.load(ckpt["finetune"], weights_only=False)
     sc = torch.load(ckpt["scratch"], weights_only=False)
     assert ft["init_from"] == ckpt["pretrain"] and sc["init_from"] is None
+    # Fine-tuning takes finetune.overrides; scratch adds scratch_overrides on top.
+    lr = {k: yaml.safe_load(Path(ckpt[k]).with_name("config.yaml").read_text())["optim"]["lr"]
+          for k in ("pretrain", "finetune", "scratch")}
+    assert lr["finetune"] == 2e-4 and lr["scratch"] == 1e-3 and lr["pretrain"] not in (2e-4, 1e-3)
+    ft_cfg = yaml.safe_load(Path(ckpt["finetune"]).with_name("config.yaml").read_text())
+    sc_cfg = yaml.safe_load(Path(ckpt["scratch"]).with_name("config.yaml").read_text())
+    assert ft_cfg["epochs"] == sc_cfg["epochs"] == 1
     # Same seed and data for both: any difference comes from the fine-tune's starting weights.
     assert any(not torch.equal(ft["model"][k], sc["model"][k]) for k in ft["model"])
 

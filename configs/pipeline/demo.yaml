@@ -12,6 +12,10 @@ finetune:
   fraction: 0.25
   freeze_encoder: false
   scratch: true
-  overrides: {epochs: 20}
+  # Fine-tuning at the paper's lr 1e-4 (measured on the demo's target: 126 mm; at the
+  # pretraining lr of 1.5e-3 it scored 141 mm, worse than zero-shot); scratch trains at
+  # the pretraining lr.
+  overrides: {epochs: 20, optim.lr: 1.0e-4}
+  scratch_overrides: {optim.lr: 1.5e-3}
 examples: 4
 workers: 2
