@@ -57,6 +57,8 @@ class FractionStudyConfig:
     train: Path = Path("configs/train/tiny.yaml")
     train_overrides: dict[str, Any] = field(default_factory=dict)
     fractions: list[float] = field(default_factory=lambda: [0.01, 0.1, 1.0], metadata=rng(0.0, 1.0, lo_open=True))
+    # On top of train_overrides for the fine-tuning runs only (e.g. a smaller lr).
+    finetune_overrides: dict[str, Any] = field(default_factory=dict)
     freeze_encoder: bool = False
     progress: bool = True
     workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
@@ -153,8 +155,8 @@ def run_fraction(cfg: FractionStudyConfig) -> Path:
     pre = runner.train("pretrain", cfg.train, source, overrides=cfg.train_overrides)
     results = {"scratch": [], "pretrain + finetune": []}
     for f in cfg.fractions:
-        ft = runner.train(f"finetune-{f:g}", cfg.train, target, overrides=cfg.train_overrides, init=pre,
-                          freeze=cfg.freeze_encoder, fraction=f)
+        ft = runner.train(f"finetune-{f:g}", cfg.train, target, init=pre, freeze=cfg.freeze_encoder,
+                          overrides={**cfg.train_overrides, **cfg.finetune_overrides}, fraction=f)
         sc = runner.train(f"scratch-{f:g}", cfg.train, target, overrides=cfg.train_overrides, fraction=f)
         results["pretrain + finetune"].append(runner.evaluate(f"finetune-{f:g}", ft, target)["unpadded"]["mpjpe"])
         results["scratch"].append(runner.evaluate(f"scratch-{f:g}", sc, target)["unpadded"]["mpjpe"])

@@ -69,6 +69,11 @@ def test_fraction_distance_and_ablation_studies(micro_sim):
     runs = _stage_results(tmp / "fraction", "train-")
     # Half the windows, then all of them (2 training sequences × 16 frames = 2 windows).
     assert [r["history"][0]["train_windows"] for r in (runs["train-scratch-0.5"], runs["train-scratch-1"])] == [1, 2]
+    # finetune_overrides reach the fine-tuning runs only.
+    lr = {k: yaml.safe_load(Path(r["checkpoint"]).with_name("config.yaml").read_text())["optim"]["lr"]
+          for k, r in runs.items()}
+    assert lr["train-finetune-1"] == lr["train-finetune-0.5"] == 1e-4
+    assert lr["train-scratch-1"] == lr["train-pretrain"] != 1e-4
     # Source and target are the same simulation here: one cached stage serves both.
     assert len(_stage_results(tmp / "fraction", "simulate-")) == 2
     assert len({r["folder"] for r in _stage_results(tmp / "fraction", "simulate-").values()}) == 2

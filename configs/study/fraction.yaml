@@ -9,3 +9,6 @@ target: {simulate: configs/simulate/demo_target.yaml}
 train: configs/train/tiny.yaml
 train_overrides: {epochs: 25, data.fraction_unit: window}
 fractions: [0.01, 0.1, 1.0]
+# Fine-tuning at lr 1e-4: at the pretraining lr of 1.5e-3 the demo's fine-tune scored worse
+# than no fine-tuning at all.
+finetune_overrides: {optim.lr: 1.0e-4}
