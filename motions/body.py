@@ -81,29 +81,53 @@ class BodyModel:
         b = self._betas(betas, None)
         return lbs.shaped_template(self.data.v_template, self.data.shapedirs, b)
 
-    def forward(self, pose, betas=None, trans=None) -> BodyOutput:
-        """Pose (T, 72) or (72,) axis-angle; betas (T, B) or (B,); trans (T, 3) or (3,)."""
+    def forward(self, pose, betas=None, trans=None, vertex_ids=None) -> BodyOutput:
+        """Pose (T, 72) or (72,) axis-angle; betas (T, B) or (B,); trans (T, 3) or (3,).
+
+        `vertex_ids` poses only those vertices (vertices (T, len(vertex_ids), 3)).
+        """
+        verts, joints, trans = self._skin(pose, betas, trans, vertex_ids, lbs.XYZ)
+        if trans is not None:
+            # lbs returns fresh arrays, so the shift can go in place.
+            t = trans.reshape(-1, 1, 3)
+            verts += t
+            joints += t
+        return BodyOutput(vertices=verts, joints=joints)
+
+    __call__ = forward
+
+    def heights(self, pose, betas=None, trans=None, vertex_ids=None) -> np.ndarray:
+        """Vertex heights (T, V) (SMPL y, trans included): `forward(...).vertices[..., 1]`
+        at a third of the skinning cost. Arguments as for `forward`."""
+        y, _, trans = self._skin(pose, betas, trans, vertex_ids, lbs.HEIGHT)
+        y = y[..., 0]
+        if trans is not None:
+            y += trans.reshape(-1, 3)[:, 1:2]
+        return y
+
+    def _skin(self, pose, betas, trans, vertex_ids, coords):
         pose = _finite_array(pose, "pose")
-        single = pose.ndim == 1
-        if single:
+        if pose.ndim == 1:
             pose = pose[None]
         if pose.ndim != 2 or pose.shape[1] != 3 * NUM_JOINTS:
             raise InputError(f"pose: expected shape (72,) or (T, 72), got {pose.shape}")
         T = pose.shape[0]
         b = self._betas(betas, T)
-        d = self.data
-        verts, joints = lbs.lbs(d.v_template, d.shapedirs, self._posedirs, d.J_regressor, d.weights,
-                                d.parents, lbs.pose_to_rotmats(pose), b)
         if trans is not None:
             trans = _finite_array(trans, "trans")
             if trans.shape not in ((3,), (T, 3)):
                 raise InputError(f"trans: expected shape (3,) or ({T}, 3), got {trans.shape}")
-            t = trans.reshape(-1, 1, 3)
-            verts = verts + t
-            joints = joints + t
-        return BodyOutput(vertices=verts, joints=joints)
-
-    __call__ = forward
+        if vertex_ids is not None:
+            vertex_ids = np.asarray(vertex_ids)
+            if (vertex_ids.ndim != 1 or not np.issubdtype(vertex_ids.dtype, np.integer)
+                    or np.any((vertex_ids < 0) | (vertex_ids >= self.num_vertices))):
+                raise InputError(f"vertex_ids: expected a 1-D integer array of vertex indices in "
+                                 f"[0, {self.num_vertices}), got shape {vertex_ids.shape} {vertex_ids.dtype}"
+                                 + (f" from {vertex_ids.min()} to {vertex_ids.max()}" if vertex_ids.size else ""))
+        d = self.data
+        verts, joints = lbs.lbs(d.v_template, d.shapedirs, self._posedirs, d.J_regressor, d.weights,
+                                d.parents, lbs.pose_to_rotmats(pose), b, coords, vertex_ids)
+        return verts, joints, trans
 
     def torch_module(self):
         """A differentiable torch twin of this body (float32, on CPU; move it with .to())."""

@@ -91,7 +91,11 @@ class MotionClip:
 
     def lowest_points(self, body) -> np.ndarray:
         """Height (T,) of the lowest vertex of `body` in each frame."""
-        return np.concatenate([v[..., 1].min(axis=1) for v in posed_vertices(body, self)])
+        # Rounding is monotonic, so adding the translation after the minimum gives the same
+        # numbers without a pass over every vertex.
+        low = np.concatenate([body.heights(self.pose[s:s + _CHUNK], self.betas).min(axis=1)
+                              for s in range(0, self.num_frames, _CHUNK)])
+        return low + self.trans[:, 1]
 
     def ground(self, body, mode: str = "clip", window: float = 1.0) -> "MotionClip":
         """Shift vertically so the body touches y = 0.

@@ -142,14 +142,13 @@ class Rig:
         the sole stays put, also while the foot rolls from heel to toe (the centroid of
         the lowest vertices would move then).
         """
-        feet = {s: [] for s in SIDES}
-        for s0 in range(0, clip.num_frames, 64):
-            verts = self.body.forward(clip.pose[s0:s0 + 64], self.betas, clip.trans[s0:s0 + 64]).vertices
-            for side in SIDES:
-                feet[side].append(verts[:, self.foot_vertices[side]])
+        # Only the sole vertices are posed: the feet are a small part of the mesh.
+        ids = np.concatenate([self.foot_vertices[s] for s in SIDES])
+        verts = np.concatenate([self.body.forward(clip.pose[s0:s0 + 64], self.betas, clip.trans[s0:s0 + 64],
+                                                  vertex_ids=ids).vertices
+                                for s0 in range(0, clip.num_frames, 64)])
         out = {}
-        for side in SIDES:
-            v = np.concatenate(feet[side])
+        for side, v in zip(SIDES, np.split(verts, [len(self.foot_vertices[SIDES[0]])], axis=1)):
             y = v[..., 1]
             a = np.exp(-(y - y.min(axis=1, keepdims=True)) / _SOFT_CONTACT_M)
             a /= a.sum(axis=1, keepdims=True)

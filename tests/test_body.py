@@ -98,6 +98,84 @@ def test_torch_gradients_match_finite_differences(stick_pkl):
     assert torch.autograd.gradcheck(lambda p: tb(p)[1].sum(dim=1), (pose,), eps=1e-6, atol=1e-5)
 
 
+# ---- heights-only and vertex-subset skinning ---------------------------------------------
+
+def _stick_variant(variant: str) -> dict:
+    """Stick models for each skinning branch: pose correctives (rest points change per frame),
+    none (rest points folded into sparse weights), and none with dense weights."""
+    arrays = stick_model(seed=6, pose_correctives=variant == "correctives")
+    if variant == "dense_weights":
+        arrays["weights"] = 0.7 * arrays["weights"] + 0.3 / 24  # every vertex follows every joint a little
+    return arrays
+
+
+@pytest.mark.parametrize("betas_kind", ["none", "shared", "per_frame"])
+@pytest.mark.parametrize("variant", ["correctives", "no_correctives", "dense_weights"])
+def test_heights_and_vertex_subsets_match_the_plain_equations(tmp_path, variant, betas_kind):
+    arrays = _stick_variant(variant)
+    path = tmp_path / "stick.npz"
+    np.savez(path, **arrays)
+    body = load_body_model(path)
+    rng = np.random.default_rng(7)
+    T = 4
+    poses = rng.normal(0, 0.5, (T, 72))
+    trans = rng.normal(0, 1, (T, 3))
+    betas = {"none": None, "shared": rng.normal(0, 1, 10), "per_frame": rng.normal(0, 1, (T, 10))}[betas_kind]
+    ids = rng.choice(body.num_vertices, 25, replace=False)
+    full = body.forward(poses, betas, trans)
+    heights = body.heights(poses, betas, trans)
+    sub = body.forward(poses, betas, trans, vertex_ids=ids)
+    sub_heights = body.heights(poses, betas, trans, vertex_ids=ids)
+    assert heights.shape == (T, body.num_vertices) and sub.vertices.shape == (T, 25, 3)
+    assert full.vertices.flags.c_contiguous
+    for t in range(T):
+        b = np.zeros(10) if betas is None else betas if betas.ndim == 1 else betas[t]
+        ref, ref_joints = reference_lbs(arrays, poses[t], b)
+        ref += trans[t]
+        # The reference's Rodrigues formula offsets each angle by ~1e-8 rad, hence 1e-7 m here.
+        np.testing.assert_allclose(full.vertices[t], ref, atol=1e-7)
+        np.testing.assert_allclose(heights[t], ref[:, 1], atol=1e-7)
+        np.testing.assert_allclose(sub.vertices[t], ref[ids], atol=1e-7)
+        np.testing.assert_allclose(sub_heights[t], ref[ids, 1], atol=1e-7)
+        np.testing.assert_allclose(sub.joints[t], ref_joints + trans[t], atol=1e-7)
+    # Against the full path the same sums are only taken in another order.
+    np.testing.assert_allclose(heights, full.vertices[..., 1], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(sub.vertices, full.vertices[:, ids], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(sub_heights, full.vertices[:, ids, 1], rtol=0, atol=1e-10)
+
+
+def test_free_body_heights_and_subsets_match_its_full_skinning():
+    body = load_body_model("free")
+    rng = np.random.default_rng(8)
+    T = 70  # more than one product block of the clip code, and not a multiple of it
+    poses = rng.normal(0, 0.4, (T, 72))
+    trans = rng.normal(0, 1, (T, 3))
+    ids = np.sort(rng.choice(body.num_vertices, 300, replace=False))
+    d = body.data
+    arrays = dict(v_template=d.v_template, shapedirs=d.shapedirs, posedirs=d.posedirs,
+                  J_regressor=d.J_regressor, weights=d.weights)
+    for betas in (rng.normal(0, 1, body.num_betas), rng.normal(0, 1, (T, body.num_betas))):
+        full = body.forward(poses, betas, trans)
+        heights = body.heights(poses, betas, trans)
+        # The plain equations for one frame (a second of loops over the 13718 vertices).
+        ref, _ = reference_lbs(arrays, poses[5], betas if betas.ndim == 1 else betas[5])
+        np.testing.assert_allclose(heights[5], ref[:, 1] + trans[5, 1], atol=1e-7)
+        np.testing.assert_allclose(full.vertices[5], ref + trans[5], atol=1e-7)
+        np.testing.assert_allclose(heights, full.vertices[..., 1], rtol=0, atol=1e-9)
+        sub = body.forward(poses, betas, trans, vertex_ids=ids)
+        np.testing.assert_allclose(sub.vertices, full.vertices[:, ids], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(body.heights(poses, betas, trans, vertex_ids=ids), full.vertices[:, ids, 1],
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sub.joints, full.joints, rtol=0, atol=0)
+
+
+def test_bad_vertex_ids_raise_input_error(stick_pkl):
+    body = load_body_model(stick_pkl)
+    for bad in ([0, body.num_vertices], [-1], [[0, 1]], [0.5]):
+        with pytest.raises(InputError, match="vertex_ids"):
+            body.heights(np.zeros(72), vertex_ids=np.array(bad))
+
+
 # ---- conventions, on the stick model and on the shipped free body --------------------------
 
 def _pose(**joints):
