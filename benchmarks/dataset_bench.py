@@ -5,7 +5,7 @@ Figures, all measured in this run:
   clip at the firing windows, batched skinning, BVH refit, culled cast, noise, crop,
   labels, 512-point fix), with a breakdown by stage; the motion clip is made once
   beforehand and read from a file, so clip synthesis is not counted;
-- generate: frames/s of a whole `generate` run with 1 and with 2 worker processes
+- generate: frames/s of a whole `generate` run (32 sequences) with 1 and with 2 worker processes
   (process start, chunk files, HDF5, release layout and summary included);
 - baseline: the same frames done plainly: `body.forward` at sweep start and end,
   every ray of the frame cast (`cull=False`), same noise and crop;
@@ -247,9 +247,13 @@ def main() -> None:
         print("sequence:", json.dumps(seq))
         # The 2-core figure: one worker process per core, as a dataset run uses them. Worker
         # start-up (imports, the body model) costs seconds, too much for a quick run's frames.
+        # 32 sequences, so the start-up is a small share of a run.
         if not args.quick:
-            for workers in (1, 2):
-                print("generate:", json.dumps(bench_generate(cfg, workers=workers)))
+            runs = {w: bench_generate(_config(clip, 4 * seqs, frames), workers=w) for w in (1, 2)}
+            for r in runs.values():
+                print("generate:", json.dumps(r))
+            print(f"end_to_end_2_workers frames_per_s={runs[2]['frames_per_s']:.0f} "
+                  f"ratio_vs_1_worker={runs[2]['frames_per_s'] / runs[1]['frames_per_s']:.2f}")
         base = bench_plain(cfg, plain)
         print("plain:", json.dumps(base))
         mem = bench_memory(_config(clip, mem_seqs, frames), Path(tmp))

@@ -47,10 +47,7 @@ def test_tiny_config_learns(tmp_path):
                                  kinds=KINDS, facing_spread_deg=90.0, first_seq_id=1000)
     cfg = load_train_config(ROOT / "configs" / "train" / "tiny.yaml", {
         "data.train": [str(train)], "data.val": [], "body": "free",
-        "checkpoint_dir": str(tmp_path / "run"), "progress": False,
-        # The test machines share two cores between several jobs; one thread is then
-        # several times faster than two waiting on each other.
-        "threads": 1})
+        "checkpoint_dir": str(tmp_path / "run"), "progress": False})
     result = loop.train(cfg)
     hist = [r["train_loss"] for r in result.history]
     assert min(hist[-5:]) < 0.35 * hist[0]
@@ -81,7 +78,7 @@ def test_tiny_config_learns(tmp_path):
         mj = mean_joints - mean_joints[:1]
         base_err += float((gt - mj).norm(dim=-1).mean(-1).sum())
         n_frames += len(gt)
-    assert model_loss < 0.6 * base_loss   # measured 0.46; rotation twists stay hard to see
+    assert model_loss < 0.6 * base_loss   # measured 0.40; rotation twists stay hard to see
 
     report = evaluate_checkpoint(tmp_path / "run" / "last.pt", [test], tmp_path / "eval", progress=False)
     ours = report.metrics["unpadded"]["mpjpe"]
@@ -94,5 +91,6 @@ def test_tiny_config_learns(tmp_path):
     base_plain = 1000 * base_err / n_frames
     print(f"held-out MPJPE {ours:.1f} mm; mean pose {base_official:.1f} mm (protocol), "
           f"mean joints {base_plain:.1f} mm; loss {model_loss / len(te):.4f} vs {base_loss / len(te):.4f}")
-    assert ours < 0.65 * min(base_official, base_plain)   # measured 0.54 (101 vs 186 mm)
+    # Measured 0.52 (82 vs 156 mm); after 25 or 35 epochs only 0.64-0.66.
+    assert ours < 0.65 * min(base_official, base_plain)
     assert report.metrics["unpadded"]["pck_0.5"] > 0.8
