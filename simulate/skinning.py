@@ -31,23 +31,20 @@ class FixedShapeSkinner:
         self.parents = d.parents
         self.dtype = dtype
         if not self.exact:
-            x = np.concatenate([shaped, np.ones((len(shaped), 1))], axis=1)           # (V, 4)
-            q = (d.weights[:, :, None] * x[:, None, :]).reshape(len(shaped), -1)
-            Q = np.concatenate([q, 1.0 - d.weights.sum(axis=1, keepdims=True)], axis=1).astype(dtype)
-            # Most vertices follow one or two joints: a sparse Q does a fraction of the work.
-            if np.count_nonzero(Q) < 0.25 * Q.size:
-                import scipy.sparse
-                Q = scipy.sparse.csr_matrix(Q)
-            self.Q = Q
+            import scipy.sparse
+
+            # lbs's blend matrix (sparse: most vertices follow one or two joints) plus
+            # the residual column, in the output dtype.
+            residual = 1.0 - d.weights.sum(axis=1, keepdims=True)
+            Q = scipy.sparse.hstack([lbs.blend_matrix(d.weights, shaped), residual], format="csr")
+            self.Q = Q.astype(dtype)
 
     def transforms(self, pose: np.ndarray) -> np.ndarray:
         """Skinning transforms A (T, J, 3, 4) = G_j · [I | −J_j]."""
         rot = lbs.pose_to_rotmats(np.asarray(pose, dtype=np.float64).reshape(-1, 72))
         J = np.broadcast_to(self.rest_joints, rot.shape[:2] + (3,))
-        G = lbs.chain_transforms(rot, np.ascontiguousarray(J), self.parents)
-        A = G[..., :3, :].copy()
-        A[..., :, 3] -= np.einsum("tjab,jb->tja", G[..., :3, :3], self.rest_joints)
-        return A
+        J = np.ascontiguousarray(J)
+        return lbs.skinning_transforms(lbs.chain_transforms(rot, J, self.parents), J)
 
     def _placed(self, pose: np.ndarray, trans: np.ndarray, R, t) -> tuple[np.ndarray, np.ndarray]:
         """A_j with the translation and the rigid map folded in (T, J, 3, 4), and the shift (T, 3)."""
