@@ -162,9 +162,17 @@ def _example_frames(ev: dict, data: Dataset, n: int, body) -> list[dict]:
     return out
 
 
-def checkpoint_body(checkpoint: str | Path) -> str:
-    """The body a training run used, from the config.yaml beside its checkpoints."""
-    return yaml.safe_load(Path(checkpoint).with_name("config.yaml").read_text())["body"]
+def _input_note(pretrain: dict) -> str:
+    """What the network saw, from the pretraining run's config."""
+    from train.config import load_train_config
+
+    data = load_train_config(Path(pretrain["checkpoint"]).with_name("config.yaml")).data
+    what = "GT trans" if data.normalize == "trans" else "the centroid of the frame's distinct points"
+    note = f"Input = points − {what}"
+    if data.view == "bearing":
+        note += (", each window turned by minus the person's bearing from the sensor (`view: bearing`; "
+                 "outputs turned back); the mean-pose rows answer one pose in that same view")
+    return note + "."
 
 
 def write_report(cfg: PipelineConfig, runner: Runner, source: Dataset, target: Dataset | None,
@@ -195,8 +203,7 @@ def write_report(cfg: PipelineConfig, runner: Runner, source: Dataset, target: D
              "The official protocol (lidarcap.md §5) counts the end-padding frames too:", "",
              markdown_table(official_rows),
              "Metrics: β = 0 body, root-aligned, 24 joints, mm; PCK thresholds 153.8 / 256.4 mm; "
-             "Accel in mm/frame² over concatenated frames. Input = points − GT trans unless the "
-             "training config says `normalize: centroid`.", ""]
+             "Accel in mm/frame² over concatenated frames. " + _input_note(runs[0]), ""]
     if target is not None:
         lines += [f"Fine-tuning and scratch use {100 * cfg.finetune.fraction:g} % of the target's training "
                   f"sequences{' with a frozen encoder' if cfg.finetune.freeze_encoder else ''}.", ""]

@@ -50,6 +50,8 @@ def test_report_has_tables_figures_and_stages(micro_run):
                 "Pretrain + fine-tune", "Scratch on target labels"):
         assert row in text
     assert "| Method | MPJPE (mm) | PA-MPJPE (mm) | PCK@0.5 | PCK@0.3 | Accel (mm/f²) | PVE (mm) |" in text
+    # tiny.yaml's input, as the report states it.
+    assert "Input = points − GT trans, each window turned by minus the person's bearing" in text
     for fig in ("training_curves.png", "mpjpe_vs_distance.png", "points_vs_distance.png", "example_scans.png"):
         assert (report.parent / fig).stat().st_size > 5000, fig
     results = json.loads((report.parent / "results.json").read_text())
