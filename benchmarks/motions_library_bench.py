@@ -12,18 +12,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 import numpy as np
 
-
-def _best(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+from timing import best_time
 
 
 def main() -> None:
@@ -43,14 +35,14 @@ def main() -> None:
     T = int(round(args.seconds * args.fps))
     rng = np.random.default_rng(0)
     clip = MotionClip(rng.normal(0, 0.2, (T, 72)), np.zeros((T, 3)), args.fps)
-    full = _best(lambda: [None for _ in posed_vertices(body, clip)], args.repeats)
-    heights = _best(lambda: clip.lowest_points(body), args.repeats)
+    full = best_time(lambda: [None for _ in posed_vertices(body, clip)], args.repeats)
+    heights = best_time(lambda: clip.lowest_points(body), args.repeats)
     print(f"baseline over {T} frames ({body.num_vertices} vertices): body.forward {1e3 * full:.1f} ms, "
           f"heights only {1e3 * heights:.1f} ms (ratio full/heights {full / heights:.2f})")
     kinds = args.kinds.split(",") if args.kinds else list_kinds()
     procedural = []
     for kind in kinds:
-        dt = _best(lambda: make_clip(kind, seconds=args.seconds, fps=args.fps, seed=0, body=body), args.repeats)
+        dt = best_time(lambda: make_clip(kind, seconds=args.seconds, fps=args.fps, seed=0, body=body), args.repeats)
         frames = make_clip(kind, seconds=args.seconds, fps=args.fps, seed=0, body=body).num_frames
         if not kind.startswith("cmu:"):
             procedural.append(dt)

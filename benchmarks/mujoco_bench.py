@@ -7,18 +7,10 @@ Each per-frame figure is printed with its ratio to the body's own forward pass
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
-
-def _best(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+from timing import best_time
 
 
 def main() -> None:
@@ -41,11 +33,11 @@ def main() -> None:
     pose = 0.3 * np.sin(2 * np.pi * rng.uniform(0.3, 1.0, 72) * t[:, None] + rng.uniform(0, 6, 72))
     clip = MotionClip(pose, np.stack([0 * t, 0 * t, 1.2 * t], -1), args.fps).ground(body)
 
-    build = _best(lambda: build_humanoid(body), args.repeats)
+    build = best_time(lambda: build_humanoid(body), args.repeats)
     humanoid = build_humanoid(body)
-    skin = _best(lambda: [None for _ in posed_vertices(body, clip)], args.repeats) / args.frames
-    imu = _best(lambda: synthesize_imu(body, clip, humanoid=humanoid), args.repeats) / args.frames
-    report = _best(lambda: plausibility_report(body, clip, humanoid=humanoid), args.repeats) / args.frames
+    skin = best_time(lambda: [None for _ in posed_vertices(body, clip)], args.repeats) / args.frames
+    imu = best_time(lambda: synthesize_imu(body, clip, humanoid=humanoid), args.repeats) / args.frames
+    report = best_time(lambda: plausibility_report(body, clip, humanoid=humanoid), args.repeats) / args.frames
 
     print(f"body: {body.name} ({body.num_vertices} vertices), clip: {args.frames} frames")
     print(f"MJCF build (fit capsules, compile): {1e3 * build:.1f} ms")

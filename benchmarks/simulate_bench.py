@@ -37,6 +37,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np  # noqa: E402
+from timing import best_time  # noqa: E402
 
 # SMPL canonical (Y up, facing +Z, +X left) -> sensor-site frame (z up, facing +x).
 _SMPL_TO_SITE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -152,17 +153,6 @@ def culled_batches(sensor, faces, keys) -> list[tuple[np.ndarray, np.ndarray, np
     return out
 
 
-def _best(fn, repeat: int) -> float:
-    """Fastest of `repeat` timed calls: on a shared machine the minimum is the cost
-    of the call itself, the mean also counts other processes' time slices."""
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def bench_cast(faces, batches, repeat: int) -> dict:
     """Identical rays through our packet tracer, embreex's C loop and a ctypes rtcIntersect1 loop."""
     from embreex import mesh_construction, rtcore_scene
@@ -183,9 +173,9 @@ def bench_cast(faces, batches, repeat: int) -> dict:
                            atol=1e-4):
             raise RuntimeError("our tracer and embreex disagree on identical rays")
         # Both sides get float64 rays, as the simulator holds them.
-        ours += _best(lambda: scene.intersect(o, d), repeat)
-        raw += _best(lambda: es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE"), repeat)
-        one += _best(lambda: scene.intersect_one_by_one(o, d), max(2, repeat // 4))
+        ours += best_time(lambda: scene.intersect(o, d), repeat)
+        raw += best_time(lambda: es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE"), repeat)
+        one += best_time(lambda: scene.intersect_one_by_one(o, d), max(2, repeat // 4))
         n_rays += len(o)
         hits += int(np.isfinite(t_ours).sum())
     v, o, d = batches[0]
@@ -208,8 +198,8 @@ def _pooled(faces, v, o, d, repeat: int) -> dict:
     mesh_construction.TriangleMesh(es, v.astype(np.float32)[faces])
     scene.intersect(o, d)                 # both scenes build their BVH on first use
     es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE")
-    ours = _best(lambda: scene.intersect(o, d), repeat)
-    raw = _best(lambda: es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE"), repeat)
+    ours = best_time(lambda: scene.intersect(o, d), repeat)
+    raw = best_time(lambda: es.run(o.astype(np.float32), d.astype(np.float32), query="DISTANCE"), repeat)
     return {"rays": len(o), "ratio_vs_embreex": raw / ours, "ours_mrays": len(o) / ours / 1e6}
 
 
