@@ -63,16 +63,27 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _get_clip(args: argparse.Namespace, body):
+def clip_from_arg(args: argparse.Namespace, body, style: dict | None = None):
+    """The clip named by `args.clip`: a clip file (resampled to `--fps` if given) or a
+    library kind generated on `body` with `--seconds`, `--fps` (default 30), `--seed`."""
     if args.fps is not None and not args.fps > 0:
         raise InputError(f"--fps: expected a positive number, got {args.fps}")
     path = Path(args.clip)
     if path.is_file():
         from motions.clips import load_clip
         return load_clip(path, fps=args.fps, body=body)
-    from motions.library import make_clip
-    style = {k: getattr(args, k) for k in STYLE_FLAGS if getattr(args, k) is not None}
-    return make_clip(args.clip, seconds=args.seconds, fps=args.fps or 30.0, seed=args.seed, body=body, **style)
+    from motions.library import canonical_kind, list_kinds, make_clip
+    try:
+        canonical_kind(args.clip)
+    except InputError:
+        raise InputError(f"{args.clip}: neither a clip file nor a library kind; "
+                         f"kinds: {', '.join(list_kinds())}") from None
+    return make_clip(args.clip, seconds=args.seconds, fps=args.fps or 30.0, seed=args.seed, body=body,
+                     **(style or {}))
+
+
+def _style(args: argparse.Namespace) -> dict:
+    return {k: getattr(args, k) for k in STYLE_FLAGS if getattr(args, k) is not None}
 
 
 def _preview(args: argparse.Namespace) -> int:
@@ -88,7 +99,7 @@ def _preview(args: argparse.Namespace) -> int:
     if args.frames < 1 or not args.gif_fps > 0:
         raise InputError("--frames must be ≥ 1 and --gif-fps positive")
     body = load_body_model(args.body)
-    clip = _get_clip(args, body)
+    clip = clip_from_arg(args, body, _style(args))
     title = f"{clip.kind or Path(args.clip).name}: {clip.num_frames} frames at {clip.fps:g} fps"
     if suffix == ".png":
         idx = np.unique(np.linspace(0, clip.num_frames - 1, args.frames).round().astype(int))

@@ -6,7 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from lidarcap.errors import InputError
 
 
 def motions_subparsers(subparsers) -> argparse._SubParsersAction:
@@ -46,24 +45,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=_check)
 
 
-def _load(args: argparse.Namespace, body):
-    if args.fps is not None and not args.fps > 0:
-        raise InputError(f"--fps: expected a positive number, got {args.fps}")
-    path = Path(args.clip)
-    if path.exists():
-        from motions.clips import load_clip
-        return load_clip(path, fps=args.fps, body=body)
-    try:
-        from motions.library import list_kinds, make_clip
-    except ImportError:
-        raise InputError(f"{args.clip}: no such clip file (and the motion library is not available)") from None
-    if args.clip not in list_kinds():
-        raise InputError(f"{args.clip}: neither a clip file nor a library kind; kinds: {', '.join(list_kinds())}")
-    if not args.seconds > 0:
-        raise InputError(f"--seconds: expected a positive number, got {args.seconds}")
-    return make_clip(args.clip, seconds=args.seconds, fps=args.fps or 30.0, seed=args.seed)
-
-
 def _summary(report: dict) -> str:
     cfg = report["config"]
     mark = lambda c: "PASS" if c["passed"] else "FAIL"  # noqa: E731
@@ -101,13 +82,14 @@ def _check(args: argparse.Namespace) -> int:
     from lidarcap.atomic import atomic_path, write_text
     from lidarcap.config import load_config
     from motions.body import load_body_model
+    from motions.clips_cli import clip_from_arg
     from motions.imu import synthesize_imu
     from motions.mjcf import IMU_NAMES, build_humanoid
     from motions.plausibility import PlausibilityConfig, plausibility_report
 
     cfg = load_config(PlausibilityConfig, args.config) if args.config else PlausibilityConfig()
     body = load_body_model(args.body)
-    clip = _load(args, body)
+    clip = clip_from_arg(args, body)
     humanoid = build_humanoid(body, clip.betas, cfg.capsule_radius_percentile)
     report = plausibility_report(body, clip, cfg, humanoid=humanoid)
     print(_summary(report))
