@@ -111,7 +111,8 @@ def run_pipeline(cfg: PipelineConfig) -> Path:
     baselines = [baseline_evaluation("mean-pose-on-source", still, source, body, pre_cfg.data)]
     if target is not None:
         baselines.append(baseline_evaluation("mean-pose-on-target", still, target, body, pre_cfg.data))
-    return write_report(cfg, runner, source, target, runs, evals, baselines, body, time.perf_counter() - t0)
+    return write_report(cfg, runner, source, target, runs, evals, baselines, body, pre_cfg.data,
+                        time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------------- report
@@ -162,11 +163,8 @@ def _example_frames(ev: dict, data: Dataset, n: int, body) -> list[dict]:
     return out
 
 
-def _input_note(pretrain: dict) -> str:
-    """What the network saw, from the pretraining run's config."""
-    from train.config import load_train_config
-
-    data = load_train_config(Path(pretrain["checkpoint"]).with_name("config.yaml")).data
+def _input_note(data) -> str:
+    """What the network saw, from the pretraining run's data config."""
     what = "GT trans" if data.normalize == "trans" else "the centroid of the frame's distinct points"
     note = f"Input = points − {what}"
     if data.view == "bearing":
@@ -176,7 +174,9 @@ def _input_note(pretrain: dict) -> str:
 
 
 def write_report(cfg: PipelineConfig, runner: Runner, source: Dataset, target: Dataset | None,
-                 runs: list[dict], evals: list[dict], baselines: list[dict], body, seconds: float) -> Path:
+                 runs: list[dict], evals: list[dict], baselines: list[dict], body, data_cfg,
+                 seconds: float) -> Path:
+    """`data_cfg`: the pretraining run's data config (what the network saw)."""
     from lidarcap import report
     from train.evaluate import markdown_table
 
@@ -203,7 +203,7 @@ def write_report(cfg: PipelineConfig, runner: Runner, source: Dataset, target: D
              "The official protocol (lidarcap.md §5) counts the end-padding frames too:", "",
              markdown_table(official_rows),
              "Metrics: β = 0 body, root-aligned, 24 joints, mm; PCK thresholds 153.8 / 256.4 mm; "
-             "Accel in mm/frame² over concatenated frames. " + _input_note(runs[0]), ""]
+             "Accel in mm/frame² over concatenated frames. " + _input_note(data_cfg), ""]
     if target is not None:
         lines += [f"Fine-tuning and scratch use {100 * cfg.finetune.fraction:g} % of the target's training "
                   f"sequences{' with a frozen encoder' if cfg.finetune.freeze_encoder else ''}.", ""]
