@@ -84,6 +84,13 @@ STUDIES = {"sensors": SensorStudyConfig, "distance": DistanceStudyConfig,
            "fraction": FractionStudyConfig, "ablation": AblationStudyConfig}
 
 
+def _write_report(folder: Path, title: str, body: list[str]) -> Path:
+    """A study's report.md: a title, then the body lines."""
+    path = folder / "report.md"
+    write_text(path, "\n".join([f"# {title}", ""] + body + [""]))
+    return path
+
+
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in text).strip("-").lower() or "x"
 
@@ -103,12 +110,11 @@ def run_sensors(cfg: SensorStudyConfig) -> Path:
     report.heatmap(matrix, cfg.sensors, cfg.sensors, folder / "sensor_matrix.png",
                    "MPJPE: train on row sensor, test on column sensor")
     head = "| train \\ test | " + " | ".join(cfg.sensors) + " |"
-    lines = [f"# Sensor-pattern generalization: {cfg.name}", "", head, "|---|" + "---:|" * len(cfg.sensors)]
+    lines = [head, "|---|" + "---:|" * len(cfg.sensors)]
     lines += [f"| {a} | " + " | ".join(f"{v:.1f}" for v in row) + " |" for a, row in zip(cfg.sensors, matrix)]
-    lines += ["", "MPJPE in mm (root-aligned, β = 0, unpadded test frames).", "", "![matrix](sensor_matrix.png)", ""]
+    lines += ["", "MPJPE in mm (root-aligned, β = 0, unpadded test frames).", "", "![matrix](sensor_matrix.png)"]
     write_json(folder / "sensor_matrix.json", {"sensors": cfg.sensors, "mpjpe": matrix.tolist()})
-    write_text(folder / "report.md", "\n".join(lines))
-    return folder / "report.md"
+    return _write_report(folder, f"Sensor-pattern generalization: {cfg.name}", lines)
 
 
 def run_distance(cfg: DistanceStudyConfig) -> Path:
@@ -141,9 +147,7 @@ def run_distance(cfg: DistanceStudyConfig) -> Path:
     ax2.set_ylabel("MPJPE (mm)", color="tab:red")
     ax.set_title("points and error against distance")
     report.save(fig, folder / "distance.png")
-    write_text(folder / "report.md", "\n".join([f"# Distance analysis: {cfg.name}", ""] + rows +
-                                               ["", "![distance](distance.png)", ""]))
-    return folder / "report.md"
+    return _write_report(folder, f"Distance analysis: {cfg.name}", rows + ["", "![distance](distance.png)"])
 
 
 def run_fraction(cfg: FractionStudyConfig) -> Path:
@@ -175,9 +179,7 @@ def run_fraction(cfg: FractionStudyConfig) -> Path:
     rows += [f"| {100 * f:g} | {a:.1f} | {b:.1f} |" for f, a, b in
              zip(cfg.fractions, results["scratch"], results["pretrain + finetune"])]
     write_json(folder / "fraction.json", {"fractions": cfg.fractions, **results})
-    write_text(folder / "report.md", "\n".join([f"# Label fraction: {cfg.name}", ""] + rows +
-                                               ["", "![fraction](fraction.png)", ""]))
-    return folder / "report.md"
+    return _write_report(folder, f"Label fraction: {cfg.name}", rows + ["", "![fraction](fraction.png)"])
 
 
 def run_ablation(cfg: AblationStudyConfig) -> Path:
@@ -191,8 +193,7 @@ def run_ablation(cfg: AblationStudyConfig) -> Path:
         rows.append((label, runner.evaluate(f"variant-{_slug(label)}", model, data)["unpadded"]))
     folder = Path(cfg.out) / "report"
     write_json(folder / "ablation.json", {label: m for label, m in rows})
-    write_text(folder / "report.md", f"# Ablations: {cfg.name}\n\n{markdown_table(rows)}\n")
-    return folder / "report.md"
+    return _write_report(folder, f"Ablations: {cfg.name}", [markdown_table(rows)])
 
 
 RUNNERS = {"sensors": run_sensors, "distance": run_distance, "fraction": run_fraction, "ablation": run_ablation}
