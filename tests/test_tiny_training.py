@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from lidarcap.runner import Dataset, baseline_evaluation, mean_pose
 from motions.body import load_body_model
 from motions.library import list_kinds
 from tests.train_fixtures import write_synthetic_split
@@ -28,14 +29,6 @@ from train.losses import lidarcap_loss
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = tuple(k for k in list_kinds() if not k.startswith("cmu:"))
-
-
-def chordal_mean(rotmats: np.ndarray) -> np.ndarray:
-    """(F, J, 3, 3) → (J, 3, 3): the rotation nearest the mean matrix, per joint."""
-    u, _, vt = np.linalg.svd(rotmats.mean(0))
-    d = np.sign(np.linalg.det(u @ vt))
-    u[..., :, 2] *= d[..., None]
-    return u @ vt
 
 
 @pytest.mark.slow
@@ -56,9 +49,8 @@ def test_tiny_config_learns(tmp_path):
     # included) and mean joints, i.e. a model that ignores its input.
     tr = WindowDataset([train], cfg.data)
     te = WindowDataset([test], cfg.data)
-    rot_train = np.concatenate([tr[i]["rotmats"].numpy() for i in range(len(tr))])
     joints_train = np.concatenate([s.joints[s.valid] for s in tr.splits])
-    mean_rot = torch.as_tensor(chordal_mean(rot_train), dtype=torch.float32)
+    mean_rot = torch.as_tensor(mean_pose((str(train),), cfg.data), dtype=torch.float32)
     mean_joints = torch.as_tensor(joints_train.mean(0), dtype=torch.float32)
     layer = SkeletonJoints(body)
 
@@ -84,8 +76,6 @@ def test_tiny_config_learns(tmp_path):
     ours = report.metrics["unpadded"]["mpjpe"]
     # The same protocol for the constant mean pose in the network's view (so it knows the
     # person's bearing as the model does), and the plain mean-joints error.
-    from lidarcap.runner import Dataset, baseline_evaluation
-
     data = Dataset(name="tiny", train=(str(train),), test=(str(test),), key="")
     base_official = baseline_evaluation("mean", mean_rot.numpy(), data, body, cfg.data)["unpadded"]["mpjpe"]
     base_plain = 1000 * base_err / n_frames
