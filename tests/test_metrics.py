@@ -11,8 +11,7 @@ from scipy.spatial.transform import Rotation
 from lidarcap.errors import InputError
 from motions.body import load_body_model
 from tests.smpl_fixtures import reference_lbs, stick_model
-from train.metrics import (accel_error, evaluate_poses, mpjpe, pa_mpjpe, pck, per_frame_accel_error,
-                           procrustes_align, pve, root_align)
+from train.metrics import accel_error, evaluate_poses, mpjpe, pa_mpjpe, pck, procrustes_align, pve, root_align
 
 
 def _joints(n=10, seed=0):
@@ -106,10 +105,63 @@ def stick(tmp_path_factory):
     return arrays, load_body_model(path)
 
 
+# `torsal_length` of the official LiDARCap metric.py: PCK@0.3 = 153.8 mm, PCK@0.5 = 256.4 mm.
+OFFICIAL_TORSO_M = 0.5127067
+
+
+def _loop_pa_errors(p, g):
+    """Per-joint distances (m) after each frame's best similarity, by Kabsch (scipy's
+    proper-rotation `align_vectors`) and the least-squares scale, one frame at a time."""
+    out = np.empty(p.shape[:2])
+    for f in range(len(p)):
+        pc, gc = p[f] - p[f].mean(0), g[f] - g[f].mean(0)
+        rot, _ = Rotation.align_vectors(gc, pc)
+        turned = rot.apply(pc)
+        scale = sum(float(np.dot(gc[k], turned[k])) for k in range(len(pc))) / float((pc ** 2).sum())
+        for k in range(p.shape[1]):
+            out[f, k] = math.dist(scale * turned[k] + g[f].mean(0), g[f, k])
+    return out
+
+
+def _loop_summary(pj, gj, pv, gv, frames=None):
+    """Every field of an evaluate_poses summary by plain loops over frames and joints, for
+    the frames `frames` (default all); accel of frame t uses t-1, t, t+1 of the whole
+    sequence, and counts for frames t in `frames` that have both neighbours."""
+    n = len(pj)
+    frames = list(range(n)) if frames is None else list(frames)
+    dists = [math.dist(pj[f, j], gj[f, j]) for f in frames for j in range(pj.shape[1])]
+    pa = _loop_pa_errors(pj[frames], gj[frames])
+    pve_frames = [np.mean([math.dist(pv[f, k], gv[f, k]) for k in range(pv.shape[1])]) for f in frames]
+    acc = []
+    for f in frames:
+        if 0 < f < n - 1:
+            acc.append(np.mean([np.linalg.norm((pj[f - 1, j] - 2 * pj[f, j] + pj[f + 1, j])
+                                               - (gj[f - 1, j] - 2 * gj[f, j] + gj[f + 1, j]))
+                                for j in range(pj.shape[1])]))
+    return {
+        "n_frames": len(frames),
+        "mpjpe": 1000 * np.mean(dists),
+        "pa_mpjpe": 1000 * pa.mean(),
+        "pve": 1000 * np.mean(pve_frames),
+        "pck_0.3": sum(d < 0.3 * OFFICIAL_TORSO_M for d in dists) / len(dists),
+        "pck_0.5": sum(d < 0.5 * OFFICIAL_TORSO_M for d in dists) / len(dists),
+        "accel": 1000 * np.mean(acc) if acc else None,
+    }
+
+
+def _assert_summary(got: dict, want: dict) -> None:
+    assert set(got) >= set(want)
+    for key, value in want.items():
+        if value is None or key == "n_frames":
+            assert got[key] == value, key
+        else:
+            assert got[key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
+
+
 def _reference_eval(arrays, pred_pose, gt_pose):
-    """The official protocol by hand: float32 poses, loop SMPL at beta = 0, regressed joints."""
+    """The official protocol by hand: float32 poses, loop SMPL at beta = 0, regressed joints
+    (root-aligned) and vertices (as posed)."""
     reg = arrays["J_regressor"]
-    out = {}
     pj, gj, pv, gv = [], [], [], []
     for pp, gp in zip(pred_pose.astype(np.float32).astype(np.float64), gt_pose.astype(np.float32).astype(np.float64)):
         v1, _ = reference_lbs(arrays, pp, np.zeros(10))
@@ -118,10 +170,7 @@ def _reference_eval(arrays, pred_pose, gt_pose):
         gv.append(v2)
         pj.append(reg @ v1 - (reg @ v1)[0])
         gj.append(reg @ v2 - (reg @ v2)[0])
-    pj, gj, pv, gv = map(np.array, (pj, gj, pv, gv))
-    out["mpjpe"] = _loop_mpjpe(pj, gj)
-    out["pve"] = _loop_mpjpe(pv, gv)
-    return out, pj, gj
+    return tuple(map(np.array, (pj, gj, pv, gv)))
 
 
 def test_evaluate_poses_follows_the_official_protocol(stick):
@@ -130,13 +179,12 @@ def test_evaluate_poses_follows_the_official_protocol(stick):
     gt = rng.normal(0, 0.3, (9, 72))
     pred = gt + rng.normal(0, 0.1, gt.shape)
     res = evaluate_poses(pred, gt, body, chunk=4)
-    ref, pj, gj = _reference_eval(arrays, pred, gt)
-    assert res["n_frames"] == 9
-    assert res["mpjpe"] == pytest.approx(ref["mpjpe"], rel=1e-6)
-    assert res["pve"] == pytest.approx(ref["pve"], rel=1e-6)
-    assert res["pa_mpjpe"] == pytest.approx(pa_mpjpe(pj, gj), rel=1e-6)
-    assert res["accel"] == pytest.approx(accel_error(pj, gj), rel=1e-6)
-    assert res["pck_0.5"] == pytest.approx(pck(pj, gj, 0.5))
+    pj, gj, pv, gv = _reference_eval(arrays, pred, gt)
+    want = _loop_summary(pj, gj, pv, gv)
+    # The two PCK thresholds must see different errors, or swapping them would go unnoticed.
+    assert 0.5 < want["pck_0.3"] < want["pck_0.5"] - 0.05
+    assert want["n_frames"] == 9
+    _assert_summary(res, want)
     # Joints are regressed from the posed vertices, not the skeleton's joints.
     skel_p = root_align(body.forward(pred.astype(np.float32)).joints)
     skel_g = root_align(body.forward(gt.astype(np.float32)).joints)
@@ -165,22 +213,13 @@ def test_evaluate_poses_distance_bins(stick):
     assert labels == ["<14 m", "14-17 m", "17-20 m", "20-23 m", "23-26 m", ">=26 m"]
     assert [b["n_frames"] for b in res["bins"]] == [2, 3, 3, 1, 1, 2]
     json.dumps(res, allow_nan=False)
-    whole = evaluate_poses(pred, gt, body)
-    # Frame-weighted bin means give back the overall means.
-    for key in ("mpjpe", "pa_mpjpe", "pve", "pck_0.3"):
-        avg = sum(b[key] * b["n_frames"] for b in res["bins"]) / 12
-        assert avg == pytest.approx(whole[key], rel=1e-9)
-    # Per-bin values are those of the bin's frames; accel of frame t uses t-1 and t+1.
-    _, pj, gj = _reference_eval(arrays, pred, gt)
-    acc = np.full(12, np.nan)
-    acc[1:-1] = per_frame_accel_error(pj, gj)
+    # Every field of every bin is that of the bin's frames; accel of frame t uses t-1 and t+1.
+    pj, gj, pv, gv = _reference_eval(arrays, pred, gt)
+    _assert_summary(res, _loop_summary(pj, gj, pv, gv))
     edges = [0, 14, 17, 20, 23, 26, math.inf]
     for b, lo, hi in zip(res["bins"], edges[:-1], edges[1:]):
-        sel = (dist >= lo) & (dist < hi)
-        assert b["mpjpe"] == pytest.approx(_loop_mpjpe(pj[sel], gj[sel]), rel=1e-6)
-        assert b["pa_mpjpe"] == pytest.approx(pa_mpjpe(pj[sel], gj[sel]), rel=1e-6)
-        a = acc[sel][np.isfinite(acc[sel])]
-        assert b["accel"] == (pytest.approx(1000 * a.mean(), rel=1e-6) if len(a) else None)
+        frames = [f for f in range(12) if lo <= dist[f] < hi]
+        _assert_summary(b, _loop_summary(pj, gj, pv, gv, frames))
     empty = evaluate_poses(pred, gt, body, distances=dist, bins=(40, 50))
     assert empty["bins"][0]["n_frames"] == 0
 
