@@ -55,19 +55,55 @@ def test_gaussian_range_sigma():
     assert np.allclose(np.linalg.norm(beam, axis=1), np.abs(err), atol=1e-9)
 
 
+def test_laser_bias_statistics():
+    """Per-laser biases of many units: Gaussian with the configured sigma and zero mean,
+    a unit's lasers independent of each other, units of other seeds independent too."""
+    sigma, n = 0.05, 20000
+    b = nz.laser_bias(nz.NoiseConfig(laser_bias_sigma_m=sigma, bias_seed=3), n)
+    assert b.shape == (n,)
+    # Within 5 standard errors: of the mean, of the sample sigma, of the share inside +-sigma.
+    assert abs(b.mean()) < 5 * sigma / np.sqrt(n)
+    assert abs(b.std() - sigma) < 5 * sigma / np.sqrt(2 * n)
+    inside = 0.682689                                   # P(|z| < 1) of a standard normal
+    assert abs(np.mean(np.abs(b) < sigma) - inside) < 5 * np.sqrt(inside * (1 - inside) / n)
+    other = nz.laser_bias(nz.NoiseConfig(laser_bias_sigma_m=sigma, bias_seed=4), n)
+    for x, y in ((b, other), (b[:-1], b[1:])):          # across seeds; neighbouring lasers
+        assert abs(np.corrcoef(x, y)[0, 1]) < 5 / np.sqrt(n)
+    # Fixed per unit: the same seed gives the same unit.
+    assert np.array_equal(b, nz.laser_bias(nz.NoiseConfig(laser_bias_sigma_m=sigma, bias_seed=3), n))
+    assert not np.any(nz.laser_bias(nz.NoiseConfig(laser_bias_sigma_m=0.0), 64))
+
+
+def _offset_per_laser(sensor, scan, exact) -> np.ndarray:
+    """Range offset of each laser id (NaN for a laser without returns), checking that it
+    is one constant over all of that laser's points."""
+    laser_of_ring = np.argsort(sensor.beam_arrays["ring"])
+    lid = laser_of_ring[scan.ring]
+    err = scan.range - exact.range
+    out = np.full(sensor.num_beams, np.nan)
+    for i in np.unique(lid):
+        e = err[lid == i]
+        assert np.ptp(e) < 1e-9, f"laser {i}: offset varies over its points"
+        out[i] = e[0]
+    return out
+
+
 def test_laser_bias_is_fixed_per_laser():
+    """The bias is one offset per laser, the same in every frame whatever the frame's seed,
+    and that of `laser_bias` for the sensor's laser ids; another unit has other offsets."""
     s = load_sensor("velodyne-hdl-64e")
     wall = _wall(15.0)
     exact = scan_mesh(s, *wall)
-    a = _scan(s, wall, laser_bias_sigma_m=0.05, seed=1)
-    b = scan_mesh(s, *wall, noise={**QUIET, "laser_bias_sigma_m": 0.05}, seed=2)
-    bias = np.random.default_rng(0).normal(0.0, 0.05, 64)         # bias_seed 0
-    by_laser = {r: lid for lid, r in enumerate(s.beam_arrays["ring"])}
-    for scan in (a, b):
-        lid = np.array([by_laser[r] for r in scan.ring])
-        assert np.allclose(scan.range - exact.range, bias[lid], atol=1e-9)
-    c = scan_mesh(s, *wall, noise={**QUIET, "laser_bias_sigma_m": 0.05, "bias_seed": 7})
-    assert not np.allclose(c.range, a.range)
+    cfg = {**QUIET, "laser_bias_sigma_m": 0.05}
+    a = _offset_per_laser(s, _scan(s, wall, seed=1, **cfg), exact)
+    b = _offset_per_laser(s, _scan(s, wall, seed=2, **cfg), exact)
+    seen = np.isfinite(a)
+    assert seen.sum() > 40 and np.array_equal(np.isfinite(b), seen)
+    assert np.array_equal(a[seen], b[seen])
+    bias = nz.laser_bias(nz.NoiseConfig(laser_bias_sigma_m=0.05), s.num_beams)
+    np.testing.assert_allclose(a[seen], bias[seen], atol=1e-9)
+    c = _offset_per_laser(s, _scan(s, wall, **{**cfg, "bias_seed": 7}), exact)
+    assert np.all(np.abs(c[seen] - a[seen]) > 1e-6)
 
 
 def test_quantisation():
@@ -219,8 +255,8 @@ def test_kitti_pedestrian_point_counts():
 
 def test_one_noise_setting_shared_by_sensors_biases_each_by_its_own_lasers():
     """A NoiseConfig object used with sensors of 16 and 64 lasers, alternately: each scan
-    carries its own sensor's per-laser bias (drawn here from the bias seed), and a
-    repeated scan is byte-identical to the first."""
+    carries one offset per laser of its own sensor, those of `laser_bias` for that many
+    lasers, and a repeated scan is byte-identical to the first."""
     cfg = nz.NoiseConfig(**{**QUIET, "laser_bias_sigma_m": 0.05, "bias_seed": 4})
     wall = _wall(10.0)
     sensors = {name: load_sensor(name) for name in ("velodyne-vlp-16", "velodyne-hdl-64e")}
@@ -229,9 +265,10 @@ def test_one_noise_setting_shared_by_sensors_biases_each_by_its_own_lasers():
         s = sensors[name]
         noisy, exact = scan_mesh(s, *wall, noise=cfg, seed=1), scan_mesh(s, *wall)
         assert len(noisy) == len(exact) > 100
-        bias = np.random.default_rng(4).normal(0.0, 0.05, s.num_beams)
-        beam_of_ring = np.argsort(s.beam_arrays["ring"])
-        np.testing.assert_allclose(noisy.range - exact.range, bias[beam_of_ring[noisy.ring]], atol=1e-9)
+        offsets = _offset_per_laser(s, noisy, exact)
+        seen = np.isfinite(offsets)
+        assert seen.sum() > 0.6 * s.num_beams
+        np.testing.assert_allclose(offsets[seen], nz.laser_bias(cfg, s.num_beams)[seen], atol=1e-9)
         if name in first:
             assert noisy.range.tobytes() == first[name].range.tobytes()
             assert noisy.points.tobytes() == first[name].points.tobytes()
