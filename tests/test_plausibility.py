@@ -154,14 +154,20 @@ def test_backward_knee_reports_joint_limit(body, humanoid):
     clip = standing(body)
     pose = clip.pose.copy()
     set_joint(pose, "left_knee", [-np.pi / 2, 0.0, 0.0])  # shin folded forward: 90° hyperextension
-    r = check(body, humanoid, clip.replace(pose=pose).ground(body))
+    bent = clip.replace(pose=pose).ground(body)
+    r = check(body, humanoid, bent)
     jl = r["joint_limits"]
     assert not jl["passed"] and not r["passed"]
     worst = jl["violations"][0]
     assert (worst["joint"], worst["axis"]) == ("left_knee", "x")
     assert worst["worst_deg"] == pytest.approx(-90.0, abs=1e-6)
-    assert worst["excess_deg"] == pytest.approx(90.0 + worst["range_deg"][0] - 15.0, abs=1e-6)
+    # A knee hyperextends 10 deg at most (clinical range); beyond it and the 15 deg margin:
+    # 90 - 10 - 15 = 65 deg too far.
+    assert worst["range_deg"] == [-10.0, 135.0]
+    assert worst["excess_deg"] == pytest.approx(65.0, abs=1e-6)
     assert worst["frames"] == clip.num_frames
+    narrow = plausibility_report(body, bent, PlausibilityConfig(joint_limit_margin=5.0), humanoid=humanoid)
+    assert narrow["joint_limits"]["violations"][0]["excess_deg"] == pytest.approx(90.0 - 10.0 - 5.0, abs=1e-6)
     # The same bend forwards is a normal knee flexion.
     pose[:, 3 * J["left_knee"]] = np.pi / 2
     assert check(body, humanoid, clip.replace(pose=pose))["joint_limits"]["passed"]
