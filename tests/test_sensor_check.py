@@ -53,15 +53,22 @@ def test_real_counts_and_bins_by_hand(tmp_path):
 
 def test_simulated_counts_follow_the_beam_geometry():
     """Points on an unoccluded person ≈ (beams between feet and head) × (body width / column
-    spacing). With a 1.65 m tall walker and an effective silhouette width of 0.35 m (an
-    assumption of this estimate, so the tolerance is wide), the simulator must agree within
-    ±40 %, and deterministically for a seed."""
+    spacing). With the walker's stature measured on the free body's walking vertices and an
+    effective silhouette width of 0.35 m (an assumption of this estimate, so the tolerance
+    is wide), the simulator must agree within ±40 %, and deterministically for a seed."""
+    from motions.body import load_body_model
+    from motions.library import make_clip
     from simulate import load_sensor
 
+    body = load_body_model("free")
+    walk = make_clip("walking", seconds=2.0, fps=10.0, seed=2, body=body)
+    # Clip frames are Y up: stature = vertical extent of the posed vertices.
+    stature = float(np.median(np.ptp(body.forward(walk.pose).vertices[..., 1], axis=1)))
+    assert 1.5 < stature < 1.9
     d = np.array([10.0, 20.0])
     sim = simulate_counts("velodyne-hdl-64e", d, 1.73, draws=6, seed=2, progress=False)
     el = np.tan(np.deg2rad(np.asarray(load_sensor("velodyne-hdl-64e").beams.elevation_deg)))
-    beams = [((el * x > -1.73) & (el * x < -1.73 + 1.65)).sum() for x in d]
+    beams = [((el * x > -1.73) & (el * x < -1.73 + stature)).sum() for x in d]
     estimate = np.array([b * 0.35 / (x * 2 * math.pi / 2083) for b, x in zip(beams, d)])
     ratio = np.median(sim, axis=1) / estimate
     assert np.all((ratio > 0.6) & (ratio < 1.4)), (np.median(sim, axis=1), estimate)
@@ -76,7 +83,9 @@ def test_sensor_check_cli_outputs(tmp_path, capsys):
                  "--draws", "3", "--quiet"]) == 0
     assert "sim median" in capsys.readouterr().out
     m = json.loads((out / "sensor_check.json").read_text())
-    assert m["sensor_height_m"] == 2.18 and m["height_from"] == "preset"
+    # The file holds no height: the Waymo TOP mount, z = 2.184 m in the vehicle_from_lidar
+    # extrinsic of reference/sensors.md 3.
+    assert m["height_from"] == "preset" and m["sensor_height_m"] == pytest.approx(2.184, abs=0.005)
     assert [c["real"] for c in m["per_crop"]] == [300, 60]
     sims = [c["sim_median"] for c in m["per_crop"]]
     assert sims[0] > 2 * sims[1] > 0      # a closer person gets many more points
