@@ -123,7 +123,7 @@ def _loop_pa_errors(p, g):
     return out
 
 
-def _loop_summary(pj, gj, pv, gv, frames=None):
+def loop_summary(pj, gj, pv, gv, frames=None):
     """Every field of an evaluate_poses summary by plain loops over frames and joints, for
     the frames `frames` (default all); accel of frame t uses t-1, t, t+1 of the whole
     sequence, and counts for frames t in `frames` that have both neighbours."""
@@ -180,7 +180,7 @@ def test_evaluate_poses_follows_the_official_protocol(stick):
     pred = gt + rng.normal(0, 0.1, gt.shape)
     res = evaluate_poses(pred, gt, body, chunk=4)
     pj, gj, pv, gv = _reference_eval(arrays, pred, gt)
-    want = _loop_summary(pj, gj, pv, gv)
+    want = loop_summary(pj, gj, pv, gv)
     # The two PCK thresholds must see different errors, or swapping them would go unnoticed.
     assert 0.5 < want["pck_0.3"] < want["pck_0.5"] - 0.05
     assert want["n_frames"] == 9
@@ -215,11 +215,11 @@ def test_evaluate_poses_distance_bins(stick):
     json.dumps(res, allow_nan=False)
     # Every field of every bin is that of the bin's frames; accel of frame t uses t-1 and t+1.
     pj, gj, pv, gv = _reference_eval(arrays, pred, gt)
-    _assert_summary(res, _loop_summary(pj, gj, pv, gv))
+    _assert_summary(res, loop_summary(pj, gj, pv, gv))
     edges = [0, 14, 17, 20, 23, 26, math.inf]
     for b, lo, hi in zip(res["bins"], edges[:-1], edges[1:]):
         frames = [f for f in range(12) if lo <= dist[f] < hi]
-        _assert_summary(b, _loop_summary(pj, gj, pv, gv, frames))
+        _assert_summary(b, loop_summary(pj, gj, pv, gv, frames))
     empty = evaluate_poses(pred, gt, body, distances=dist, bins=(40, 50))
     assert empty["bins"][0]["n_frames"] == 0
 
