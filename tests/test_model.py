@@ -1,5 +1,7 @@
 """train.model and train.losses: structure, shapes, gradients, body layer, learning."""
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -211,3 +213,34 @@ def test_bf16_autocast_keeps_rotations_and_body_in_float32(body):
                                atol=1e-5, rtol=0)
     # bf16 features move the prediction a little, not wholesale.
     assert (out["joints"] - ref["joints"]).abs().max() < 0.05
+
+
+@pytest.mark.parametrize("cpu_bf16", [False, True], ids=["cpu-without-bf16", "cpu-with-bf16"])
+def test_amp_runs_bf16_where_the_cpu_has_it_else_float32_with_one_warning(body, monkeypatch, cpu_bf16):
+    from train import loop
+    # Only the decision is forced: the bf16 products themselves run on any CPU (emulated
+    # where oneDNN has none), so both branches run everywhere.
+    monkeypatch.setattr(loop, "fused_linear_supported", lambda dtype: cpu_bf16)
+    loop._warn_cpu_amp_off.cache_clear()
+    torch.manual_seed(0)
+    model = _tiny(body).eval()
+    pts = _batch(body)["points"]
+    cpu = torch.device("cpu")
+    with torch.no_grad():
+        ref = model(pts)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            outs = []
+            for _ in range(2):
+                with loop.autocast(cpu, True):
+                    outs.append(model(pts))
+    loop._warn_cpu_amp_off.cache_clear()
+    said = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    if cpu_bf16:
+        assert said == [] and outs[0]["joints_stage1"].dtype == torch.bfloat16
+        assert (outs[0]["joints"] - ref["joints"]).abs().max() < 0.05
+    else:
+        assert len(said) == 1 and "float32" in said[0]
+        for out in outs:
+            for k in ref:
+                assert torch.equal(out[k], ref[k]), k

@@ -6,6 +6,7 @@ import torch
 import torch.nn.functional as F
 
 from tests.model_fixtures import human_like_clouds, one_torch_thread  # noqa: F401
+from train import pointnet2 as pn2
 from train.pointnet2 import (PointNet2Encoder, PointNetEncoder, SetAbstraction, ball_query,
                              farthest_point_sample, gather_points, group)
 
@@ -195,18 +196,70 @@ def test_pointnet_baseline_is_permutation_invariant():
     assert enc(pts).shape == (2, 1024)
 
 
-def test_linear_relu_fused_path_matches_plain_and_keeps_autograd():
-    from train.pointnet2 import linear_act
+def _linear_case():
     g = torch.Generator().manual_seed(0)
-    x, w, b = torch.randn(300, 20, generator=g), torch.randn(40, 20, generator=g), torch.randn(40, generator=g)
-    ref = torch.relu(x @ w.t() + b)
-    with torch.no_grad():
-        torch.testing.assert_close(linear_act(x, w, b), ref, atol=1e-5, rtol=1e-5)
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            out = linear_act(x, w, b)
-        assert out.dtype == torch.bfloat16
-        torch.testing.assert_close(out.float(), ref, atol=0.1, rtol=0.05)
-        torch.testing.assert_close(linear_act(x, w, b, relu=False), x @ w.t() + b, atol=1e-5, rtol=1e-5)
+    return torch.randn(300, 20, generator=g), torch.randn(40, 20, generator=g), torch.randn(40, generator=g)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16], ids=["float32", "bfloat16"])
+@pytest.mark.parametrize("fused", [False, True], ids=["plain", "fused"])
+def test_linear_act_matches_the_exact_product_and_keeps_autograd(monkeypatch, fused, dtype):
+    if fused and not pn2.fused_linear_supported(dtype):
+        pytest.skip(f"needs a CPU on which oneDNN runs a fused {str(dtype)[6:]} Linear (bfloat16: AVX-512 or "
+                    f"AMX); oneDNN refused it on this one (torch CPU capability "
+                    f"{torch.backends.cpu.get_cpu_capability()})")
+    real, calls = pn2._FUSED_LINEAR, []
+
+    def spy(x, *rest):
+        calls.append(x.dtype)
+        return real(x, *rest)
+
+    if not fused:
+        # What a CPU whose oneDNN refuses the op gets: the probe says no, so the op must
+        # never be reached (this spy would still record it).
+        monkeypatch.setattr(pn2, "fused_linear_supported", lambda d: False)
+    monkeypatch.setattr(pn2, "_FUSED_LINEAR", spy)
+    x, w, b = _linear_case()
+    exact = x.double() @ w.double().t() + b.double()
+    tol = dict(atol=1e-5, rtol=1e-5) if dtype == torch.float32 else dict(atol=0.1, rtol=0.05)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=dtype == torch.bfloat16):
+        for relu, ref in ((True, exact.relu()), (False, exact)):
+            out = pn2.linear_act(x, w, b, relu=relu)
+            assert out.dtype == dtype
+            torch.testing.assert_close(out.double(), ref, **tol)
+    assert calls == ([dtype, dtype] if fused else [])
     w.requires_grad_()
-    linear_act(x, w, b).sum().backward()
-    torch.testing.assert_close(w.grad, ((x @ w.detach().t() + b) > 0).float().t() @ x)
+    pn2.linear_act(x, w, b).sum().backward()
+    assert len(calls) == (2 if fused else 0)   # the fused op has no backward
+    torch.testing.assert_close(w.grad, (exact > 0).float().t() @ x)
+
+
+@pytest.fixture
+def fresh_probe():
+    """Probe answers found with a fake op must not outlive the test."""
+    pn2.fused_linear_supported.cache_clear()
+    yield
+    pn2.fused_linear_supported.cache_clear()
+
+
+@pytest.mark.parametrize("behaviour", ["refuses", "ignores relu", "right"])
+def test_fused_linear_probe_runs_once_and_keeps_only_a_working_op(monkeypatch, fresh_probe, behaviour):
+    calls = []
+
+    def fake(x, w, b, act, *rest):
+        calls.append(act)
+        if behaviour == "refuses":
+            raise RuntimeError("could not create a primitive descriptor for the inner product "
+                               "forward propagation primitive")
+        y = F.linear(x.float(), w.float(), b.float())
+        return (y.relu() if act == "relu" and behaviour == "right" else y).to(x.dtype)
+
+    monkeypatch.setattr(pn2, "_FUSED_LINEAR", fake)
+    assert pn2.fused_linear_supported(torch.bfloat16) is (behaviour == "right")
+    probed = len(calls)
+    x, w, b = _linear_case()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        outs = [pn2.linear_act(x, w, b) for _ in range(3)]
+    # Cached: no second trial; a refused or wrong op is never called for real work.
+    assert len(calls) == probed + (3 if behaviour == "right" else 0)
+    assert all((o >= 0).all() for o in outs)

@@ -16,12 +16,14 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import dataclasses
+import functools
 import io
 import math
 import os
 import random
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -35,6 +37,7 @@ from lidarcap.config import from_dict, to_dict
 from lidarcap.errors import InputError
 from train.config import RESUMABLE_CHANGES, TrainConfig
 from train.data import WindowDataset
+from train.pointnet2 import fused_linear_supported
 
 CHECKPOINT_FORMAT = "lidarcap-synth/train-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -92,10 +95,22 @@ def tune_glibc_malloc() -> bool:
 
 
 def autocast(device: torch.device, enabled: bool):
+    """Mixed precision when `enabled`: float16 on CUDA, bfloat16 on a CPU whose oneDNN
+    runs it. Elsewhere (AVX2-only CPUs) torch would emulate the bfloat16 products, about
+    10x slower than float32 (one Linear on a Zen 1), so the run stays float32 and says so once."""
     if not enabled:
+        return contextlib.nullcontext()
+    if device.type == "cpu" and not fused_linear_supported(torch.bfloat16):
+        _warn_cpu_amp_off()
         return contextlib.nullcontext()
     dtype = torch.float16 if device.type == "cuda" else torch.bfloat16
     return torch.autocast(device.type, dtype=dtype)
+
+
+@functools.cache
+def _warn_cpu_amp_off() -> None:
+    warnings.warn("amp: oneDNN has no bfloat16 matrix product on this CPU; running in float32 "
+                  "instead (emulated bfloat16 would be several times slower)", RuntimeWarning, stacklevel=3)
 
 
 def seed_everything(seed: int) -> None:

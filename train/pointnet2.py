@@ -23,6 +23,8 @@ its Linear and the grouped activations are processed a few clouds at a time.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch import nn
 
@@ -49,13 +51,46 @@ def _fused_linear_op():
 _FUSED_LINEAR = _fused_linear_op()
 
 
+@functools.cache
+def fused_linear_supported(dtype: torch.dtype) -> bool:
+    """Whether the fused op runs in `dtype` on this CPU and agrees with the plain product.
+
+    oneDNN picks its kernels by instruction set at run time: on an AVX2-only CPU (AMD
+    Zen 1, for one) it has no bfloat16 inner product and refuses to build one. So the
+    answer comes from one small trial per dtype (odd sizes, so that not only an aligned
+    special case is checked), cached, instead of catching the error on every call.
+    """
+    if _FUSED_LINEAR is None:
+        return False
+    g = torch.Generator().manual_seed(0)
+    x, w, b = torch.randn(37, 19, generator=g), torch.randn(23, 19, generator=g), torch.randn(23, generator=g)
+    x, w, b = x.to(dtype), w.to(dtype), b.to(dtype)
+    # Exact product of the rounded inputs; the tolerance allows the output's rounding.
+    want = x.double() @ w.double().t() + b.double()
+    tol = 1e-4 if dtype == torch.float32 else 2e-2
+    with torch.no_grad(), torch.autocast("cpu", enabled=False):
+        for act, ref in (("relu", want.relu()), ("none", want)):
+            try:
+                got = _FUSED_LINEAR(x, w, b, act, [], "")
+            except RuntimeError:
+                return False
+            if (got.shape != ref.shape or got.dtype != dtype
+                    or not torch.allclose(got.double(), ref, rtol=tol, atol=tol)):
+                return False
+    return True
+
+
 def linear_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool = True) -> torch.Tensor:
-    """x @ weight.T + bias for 2-D x, then ReLU if `relu`; honours CPU autocast."""
-    if (_FUSED_LINEAR is not None and x.device.type == "cpu"
+    """x @ weight.T + bias for 2-D x, then ReLU if `relu`; honours CPU autocast.
+
+    Without autograd on CPU it uses the fused oneDNN op where `fused_linear_supported`
+    says this CPU runs it in the compute dtype, else the plain Linear (+ ReLU).
+    """
+    if (x.device.type == "cpu"
             and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad
                                                   or bias.requires_grad))):
         dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
-        if dtype in (torch.float32, torch.bfloat16):
+        if dtype in (torch.float32, torch.bfloat16) and fused_linear_supported(dtype):
             return _FUSED_LINEAR(x.to(dtype), weight.to(dtype), bias.to(dtype),
                                  "relu" if relu else "none", [], "")
     y = nn.functional.linear(x, weight, bias)
