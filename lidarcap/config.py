@@ -17,6 +17,7 @@ import dataclasses
 import math
 import re
 import types
+from collections.abc import Hashable
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
@@ -26,7 +27,28 @@ from lidarcap.errors import InputError
 
 
 class _Loader(yaml.SafeLoader):
-    """YAML with YAML 1.2 floats: PyYAML follows 1.1, where `3e-4` (no dot) is a string."""
+    """YAML with YAML 1.2 floats: PyYAML follows 1.1, where `3e-4` (no dot) is a string.
+
+    A key given twice in one mapping is an error (YAML 1.2 requires unique keys;
+    PyYAML would silently keep the last one, hiding an edit that has no effect).
+    """
+
+    def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict:
+        if isinstance(node, yaml.MappingNode):
+            first_line: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # `<<: *base` keys are meant to be overridden
+                key = self.construct_object(key_node, deep=deep)
+                if not isinstance(key, Hashable):
+                    continue  # the base class reports unhashable keys
+                if key in first_line:
+                    raise yaml.constructor.ConstructorError(
+                        "while constructing a mapping", node.start_mark,
+                        f"found duplicate key {key!r} (first given on line {first_line[key] + 1})",
+                        key_node.start_mark)
+                first_line[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
 
 
 _Loader.add_implicit_resolver(
@@ -189,6 +211,14 @@ def from_dict(cls: type[T], data: Any, *, source: str | None = None, prefix: str
     return obj
 
 
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """PyYAML's error on one line (its own text spans several, with a source excerpt)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return where + " ".join(str(problem).split())
+
+
 def load_yaml(path: str | Path) -> Any:
     """Read a YAML file, turning syntax errors into `ConfigError` naming the file."""
     path = Path(path)
@@ -198,17 +228,30 @@ def load_yaml(path: str | Path) -> Any:
         with open(path, encoding="utf-8") as fh:
             return parse_yaml(fh)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        raise ConfigError(f"{path}: not valid YAML: {_yaml_problem(exc)}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file ({exc})") from None
 
 
 def load_config(cls: type[T], path: str | Path, overrides: dict[str, Any] | None = None) -> T:
     """Load YAML file `path` into dataclass `cls`; `overrides` are dotted keys set on top."""
-    data = load_yaml(path) or {}
+    data = load_yaml(path)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of config keys at the top level, "
+                          f"got {type(data).__name__}")
     for dotted, value in (overrides or {}).items():
         node = data
         parts = dotted.split(".")
-        for p in parts[:-1]:
+        if not all(parts):
+            raise ConfigError(f"--set {dotted}: empty key part; expected dotted keys like optim.lr")
+        for i, p in enumerate(parts[:-1]):
             node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                key = ".".join(parts[:i + 1])
+                raise ConfigError(f"--set {dotted}: key '{key}' holds {node!r}, not a mapping, so it has "
+                                  f"no key '{parts[i + 1]}'")
         node[parts[-1]] = value
     return from_dict(cls, data, source=str(path))
 
@@ -223,7 +266,7 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
         try:
             out[key] = parse_yaml(value)
         except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {pair!r}: the value is not valid YAML ({exc})") from None
+            raise ConfigError(f"--set {pair!r}: the value is not valid YAML ({_yaml_problem(exc)})") from None
     return out
 
 

@@ -25,10 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from lidarcap.errors import InputError
-from motions.bvh import Z_UP_TO_Y_UP
+from motions.bvh import FRAME_RATE_RANGE_HZ, Z_UP_TO_Y_UP
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 FRAME_RATE_KEYS = ("mocap_framerate", "mocap_frame_rate")
+# Fitted axis-angles stay within a few pi; far larger values are not radians at all.
+MAX_AXIS_ANGLE_RAD = 100.0
+# Beyond 10 km float32 positions lose millimetres; a capture volume is tens of metres.
+MAX_TRANS_M = 1e4
 
 
 def is_amass(keys) -> bool:
@@ -45,13 +49,17 @@ def read_amass(path: str | Path, pelvis_rest: np.ndarray | None = None) -> dict[
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"{path}: cannot read as an AMASS .npz ({exc})") from None
 
     def need(key: str) -> np.ndarray:
         if key not in data:
             raise InputError(f"{path}: AMASS file is missing key '{key}' (has: {sorted(data)})")
-        arr = np.asarray(data[key], dtype=np.float64)
+        arr = data[key]
+        # Booleans and complex numbers would convert silently; strings would not at all.
+        if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+            raise InputError(f"{path}: key '{key}': expected numbers, got dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
         if not np.all(np.isfinite(arr)):
             raise InputError(f"{path}: key '{key}' contains NaN or inf")
         return arr
@@ -72,20 +80,38 @@ def read_amass(path: str | Path, pelvis_rest: np.ndarray | None = None) -> dict[
     else:
         raise InputError(f"{path}: not an AMASS file: expected key 'poses' (SMPL+H) or "
                          f"'root_orient'/'pose_body' (SMPL-X); has {sorted(data)}")
+    big = np.abs(axis_angles) > MAX_AXIS_ANGLE_RAD
+    if np.any(big):
+        frame, col = np.argwhere(big)[0]
+        raise InputError(f"{path}: pose value {axis_angles[frame, col]:g} at frame {frame}, column {col} "
+                         f"exceeds {MAX_AXIS_ANGLE_RAD:g}; expected axis-angle rotations in radians")
     T = axis_angles.shape[0]
     if T == 0:
         raise InputError(f"{path}: the clip has no frames")
     trans = need("trans")
     if trans.shape != (T, 3):
         raise InputError(f"{path}: key 'trans' must be ({T}, 3) to match the poses, got {trans.shape}")
+    if np.abs(trans).max() > MAX_TRANS_M:
+        raise InputError(f"{path}: key 'trans' reaches {np.abs(trans).max():g}; expected metres within "
+                         f"{MAX_TRANS_M:g} of the origin")
     rate_key = next((k for k in FRAME_RATE_KEYS if k in data), None)
     if rate_key is None:
         raise InputError(f"{path}: AMASS file is missing the frame rate (key 'mocap_framerate' "
                          "or 'mocap_frame_rate')")
-    fps = float(need(rate_key))
-    if not fps > 0:
-        raise InputError(f"{path}: key '{rate_key}' must be positive, got {fps}")
-    betas = need("betas").ravel()[:10] if "betas" in data else np.zeros(10)
+    rate = need(rate_key)
+    if rate.size != 1:
+        raise InputError(f"{path}: key '{rate_key}': expected a single frame rate, got an array of "
+                         f"shape {rate.shape}")
+    fps = float(rate.reshape(()))
+    lo, hi = FRAME_RATE_RANGE_HZ
+    if not lo <= fps <= hi:
+        raise InputError(f"{path}: key '{rate_key}': {fps:g} Hz is out of range; expected a frame rate "
+                         f"in [{lo:g}, {hi:g}] Hz")
+    betas = need("betas") if "betas" in data else np.zeros(10)
+    if betas.ndim > 2 or (betas.ndim == 2 and betas.shape[0] != 1):
+        raise InputError(f"{path}: key 'betas': expected one shape vector (B,), got shape {betas.shape}")
+    betas = betas.ravel()[:10]
+    gender = _text(path, "gender", data["gender"]) if "gender" in data else ""
 
     pose = np.zeros((T, 72))
     pose[:, :66] = axis_angles
@@ -95,10 +121,16 @@ def read_amass(path: str | Path, pelvis_rest: np.ndarray | None = None) -> dict[
     if pelvis_rest is not None:
         j0 = np.asarray(pelvis_rest(betas) if callable(pelvis_rest) else pelvis_rest, dtype=np.float64)
     trans_y = (trans + j0) @ C.T - j0
-    gender = str(data["gender"]) if "gender" in data else ""
     return {"pose": pose, "trans": trans_y, "betas": betas, "fps": fps, "gender": gender}
 
 
 def _check_shape(path: Path, key: str, arr: np.ndarray, width: int) -> None:
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{path}: key '{key}' must be (T, {width}), got {arr.shape}")
+
+
+def _text(path: Path, key: str, arr: np.ndarray) -> str:
+    if arr.ndim != 0 or arr.dtype.kind not in "US":
+        raise InputError(f"{path}: key '{key}': expected a string, got dtype {arr.dtype} shape {arr.shape}")
+    value = arr.item()
+    return value.decode("utf-8", errors="replace") if isinstance(value, bytes) else value

@@ -42,6 +42,7 @@ T-pose does; bones not listed in `align` must already point as in the T-pose.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +57,11 @@ CMU_UNITS_M = 0.0564444  # 1/0.45 inch per cgspeed BVH unit
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The rotation taking a Z-up world (facing −Y at rest) to SMPL's Y-up world (facing +Z).
 Z_UP_TO_Y_UP = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+# Frame rates a motion file may declare: motion capture runs at tens to a few thousand Hz;
+# beyond these bounds a typo (a frame time of 1e-300 s) would ask for absurd clip lengths.
+FRAME_RATE_RANGE_HZ = (0.1, 10000.0)
+_MAX_DEPTH = 200  # human skeletons nest some 10-30 joints; deeper would exhaust the parser's stack
+_MAX_ROTATION_DEG = 1e4  # unwrapped angles pass 360, but not by orders of magnitude
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,7 +110,7 @@ def read_bvh(path: str | Path) -> BVH:
     if motion_at is None:
         raise InputError(f"{path}: no MOTION section; a BVH file needs HIERARCHY then MOTION")
     skeleton = _parse_hierarchy(lines[:motion_at], path)
-    values, frame_time = _parse_motion(lines, motion_at, skeleton.num_channels, path)
+    values, frame_time = _parse_motion(lines, motion_at, skeleton, path)
     return BVH(skeleton, values, frame_time, str(path))
 
 
@@ -130,13 +136,19 @@ def _parse_hierarchy(lines: list[str], path: Path) -> Skeleton:
         return tok
 
     def numbers(n: int, what: str) -> list[float]:
+        nonlocal pos
         out = []
         for _ in range(n):
             tok = take()
             try:
-                out.append(float(tok))
+                value = float(tok)
+                problem = "" if math.isfinite(value) else "expected a finite number"
             except ValueError:
-                raise fail(f"{what}: expected a number, got '{tok}'") from None
+                problem = "expected a number"
+            if problem:
+                pos -= 1  # the error names the line of the bad token, not of the next one
+                raise fail(f"{what}: {problem}, got '{tok}'")
+            out.append(value)
         return out
 
     names: list[str] = []
@@ -144,13 +156,23 @@ def _parse_hierarchy(lines: list[str], path: Path) -> Skeleton:
     offsets: list[list[float]] = []
     channels: list[tuple[str, ...]] = []
     end_sites: dict[int, np.ndarray] = {}
+    name_lines: dict[str, int] = {}
 
-    def joint(parent: int) -> None:
+    def joint(parent: int, depth: int) -> None:
+        if depth > _MAX_DEPTH:
+            raise fail(f"joints nested more than {_MAX_DEPTH} deep; expected a body skeleton")
         me = len(names)
         name_tokens = []
         while pos < len(tokens) and tokens[pos][0] != "{":
             name_tokens.append(take())
-        names.append(" ".join(name_tokens) or f"joint{me}")
+        name = " ".join(name_tokens) or f"joint{me}"
+        lineno = tokens[pos - 1][1] if name_tokens else tokens[min(pos, len(tokens) - 1)][1]
+        # Joint maps and `Skeleton.index` look joints up by name: a repeated one is ambiguous.
+        if name in name_lines:
+            raise InputError(f"{path}:{lineno}: joint name '{name}' is used twice (first at line "
+                             f"{name_lines[name]}); joint names must be unique")
+        name_lines[name] = lineno
+        names.append(name)
         parents.append(parent)
         take("{")
         take("OFFSET")
@@ -173,7 +195,7 @@ def _parse_hierarchy(lines: list[str], path: Path) -> Skeleton:
             if key == "}":
                 return
             if key == "JOINT":
-                joint(me)
+                joint(me, depth + 1)
             elif key == "END":
                 take("Site")
                 take("{")
@@ -185,14 +207,15 @@ def _parse_hierarchy(lines: list[str], path: Path) -> Skeleton:
 
     take("HIERARCHY")
     take("ROOT")
-    joint(-1)
+    joint(-1, 0)
     if pos != len(tokens):
         raise fail(f"unexpected '{tokens[pos][0]}' after the root joint (one ROOT per file)")
     return Skeleton(tuple(names), np.array(parents), np.array(offsets, dtype=np.float64),
                     tuple(channels), end_sites)
 
 
-def _parse_motion(lines: list[str], motion_at: int, num_channels: int, path: Path) -> tuple[np.ndarray, float]:
+def _parse_motion(lines: list[str], motion_at: int, skeleton: Skeleton, path: Path) -> tuple[np.ndarray, float]:
+    num_channels = skeleton.num_channels
     body = [(i + 1, ln.strip()) for i, ln in enumerate(lines) if i > motion_at and ln.strip()]
     if len(body) < 2:
         raise InputError(f"{path}: MOTION section needs 'Frames:' and 'Frame Time:' lines")
@@ -211,8 +234,10 @@ def _parse_motion(lines: list[str], motion_at: int, num_channels: int, path: Pat
     except ValueError:
         raise InputError(f"{path}:{body[0][0]}: bad 'Frames:'/'Frame Time:' values "
                          f"({n_tok!r}, {dt_tok!r})") from None
-    if not (frame_time > 0 and np.isfinite(frame_time)):
-        raise InputError(f"{path}:{body[1][0]}: Frame Time must be positive, got {frame_time}")
+    lo, hi = FRAME_RATE_RANGE_HZ
+    if not 1.0 / hi <= frame_time <= 1.0 / lo:
+        raise InputError(f"{path}:{body[1][0]}: Frame Time {frame_time:g} s is out of range; expected "
+                         f"{1.0 / hi:g} to {1.0 / lo:g} s (a frame rate of {lo:g} to {hi:g} Hz)")
     data = body[2:]
     if len(data) != n_frames:
         raise InputError(f"{path}: header says Frames: {n_frames} but {len(data)} motion lines follow")
@@ -229,7 +254,14 @@ def _parse_motion(lines: list[str], motion_at: int, num_channels: int, path: Pat
         except ValueError:
             raise InputError(f"{path}:{lineno}: motion line {k} holds a non-number") from None
     if not np.all(np.isfinite(values)):
-        raise InputError(f"{path}: motion values contain NaN or inf")
+        k = int(np.argwhere(~np.isfinite(values))[0][0])
+        raise InputError(f"{path}:{data[k][0]}: motion line {k} holds NaN or inf")
+    rotation = np.array([c[1:].lower() == "rotation" for chans in skeleton.channels for c in chans], bool)
+    big = np.abs(values[:, rotation]) > _MAX_ROTATION_DEG
+    if np.any(big):
+        k = int(np.argwhere(big)[0][0])
+        raise InputError(f"{path}:{data[k][0]}: motion line {k} has a rotation beyond "
+                         f"{_MAX_ROTATION_DEG:g} degrees; expected angles in degrees")
     return values, frame_time
 
 

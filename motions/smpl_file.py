@@ -13,6 +13,7 @@ import io
 import pickle
 import zipfile
 from pathlib import Path
+from typing import Callable, NoReturn
 
 import numpy as np
 
@@ -111,36 +112,61 @@ class _RestrictedUnpickler(pickle.Unpickler):
         raise pickle.UnpicklingError(f"global '{module}.{name}' is not allowed in an SMPL model file")
 
 
-def _sparse_to_dense(obj: _SparseStub, path: Path) -> np.ndarray:
+def _sparse_to_dense(obj: _SparseStub, key: str, expected: tuple[int, int], path: Path) -> np.ndarray:
+    """The dense array of a pickled scipy CSC/CSR matrix, checked before anything is allocated.
+
+    A pickle states its own shape and indices; trusting them would let a 200-byte file
+    ask for terabytes or write outside the array.
+    """
+    def fail(msg: str) -> NoReturn:
+        raise InputError(f"{path}: field '{key}': sparse matrix {msg}")
+
     d = obj.__dict__
     shape = d.get("_shape", d.get("shape"))
     fmt = d.get("format", "csc")
     if shape is None or not all(k in d for k in ("data", "indices", "indptr")):
-        raise InputError(f"{path}: field 'J_regressor': sparse matrix without data/indices/indptr/shape")
-    data, indices, indptr = (np.asarray(d[k]) for k in ("data", "indices", "indptr"))
+        fail("without data/indices/indptr/shape")
+    if fmt not in ("csc", "csr"):
+        fail(f"in unsupported format '{fmt}'; expected csc or csr")
+    if (not isinstance(shape, (tuple, list)) or len(shape) != 2
+            or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in shape)):
+        fail(f"with shape {shape!r}; expected two integers")
     rows, cols = int(shape[0]), int(shape[1])
+    if (rows, cols) != expected:
+        fail(f"of shape {(rows, cols)}; expected {expected}")
+    data, indices, indptr = (np.asarray(d[k]) for k in ("data", "indices", "indptr"))
+    outer, inner = (cols, rows) if fmt == "csc" else (rows, cols)
+    if not (np.issubdtype(indices.dtype, np.integer) and np.issubdtype(indptr.dtype, np.integer)
+            and np.issubdtype(data.dtype, np.number)):
+        fail(f"with dtypes data {data.dtype}, indices {indices.dtype}, indptr {indptr.dtype}; "
+             "expected numbers and integer indices")
+    if indptr.shape != (outer + 1,):
+        fail(f"with indptr of shape {indptr.shape}; expected ({outer + 1},) for shape {expected}")
+    if indptr[0] != 0 or np.any(np.diff(indptr) < 0) or indptr[-1] != len(indices) or data.shape != indices.shape:
+        fail(f"with inconsistent indptr/indices/data ({int(indptr[-1])} entries announced, "
+             f"{len(indices)} indices, {len(data)} values)")
+    if indices.size and (indices.min() < 0 or indices.max() >= inner):
+        fail(f"with an index out of range: indices lie in [{indices.min()}, {indices.max()}], "
+             f"expected [0, {inner})")
     dense = np.zeros((rows, cols), dtype=np.float64)
-    outer = cols if fmt == "csc" else rows
-    if len(indptr) != outer + 1:
-        raise InputError(f"{path}: field 'J_regressor': indptr length {len(indptr)} does not fit shape {shape}")
-    counts = np.diff(indptr)
-    major = np.repeat(np.arange(outer), counts)
-    if fmt == "csc":
-        np.add.at(dense, (indices, major), data)
-    elif fmt == "csr":
-        np.add.at(dense, (major, indices), data)
-    else:
-        raise InputError(f"{path}: field 'J_regressor': unsupported sparse format '{fmt}'")
+    major = np.repeat(np.arange(outer), np.diff(indptr))
+    np.add.at(dense, (indices, major) if fmt == "csc" else (major, indices), data)
     return dense
 
 
-def _unwrap(value, key: str, path: Path) -> np.ndarray:
+# The keys official files may store as scipy.sparse matrices, with their (J, V)-based shapes.
+_SPARSE_SHAPES = {"J_regressor": lambda V: (NUM_JOINTS, V), "weights": lambda V: (V, NUM_JOINTS)}
+
+
+def _unwrap(value, key: str, path: Path, num_vertices: int | None = None) -> np.ndarray:
     if isinstance(value, _ChumpyStub):
         if "x" not in value.__dict__:
             raise InputError(f"{path}: field '{key}': chumpy object without its array ('x')")
         value = value.__dict__["x"]
     if isinstance(value, _SparseStub):
-        return _sparse_to_dense(value, path)
+        if key not in _SPARSE_SHAPES or num_vertices is None:
+            raise InputError(f"{path}: field '{key}': a sparse matrix; expected a dense array")
+        return _sparse_to_dense(value, key, _SPARSE_SHAPES[key](num_vertices), path)
     try:
         return np.asarray(value)
     except Exception as exc:  # pragma: no cover - defensive
@@ -155,7 +181,7 @@ def _read_raw(path: Path) -> dict:
         try:
             with np.load(path, allow_pickle=False) as z:
                 return {k: z[k] for k in z.files}
-        except (zipfile.BadZipFile, OSError) as exc:
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
             raise InputError(f"{path}: not a valid .npz archive ({exc})") from None
         except ValueError as exc:
             raise InputError(f"{path}: .npz holds pickled objects ({exc}); save plain arrays "
@@ -181,11 +207,19 @@ def read_smpl_file(path: str | Path) -> SMPLData:
     if missing:
         raise InputError(f"{path}: not an SMPL model: missing key(s) {missing}; "
                          f"expected {list(REQUIRED_KEYS)}")
-    arr = {k: _unwrap(raw[k], k, path) for k in REQUIRED_KEYS}
 
-    def fail(key: str, msg: str):
+    def fail(key: str, msg: str) -> NoReturn:
         raise InputError(f"{path}: field '{key}': {msg}")
 
+    # v_template first: its vertex count bounds the shape a sparse matrix may claim.
+    arr = {"v_template": _unwrap(raw["v_template"], "v_template", path)}
+    v = arr["v_template"]
+    if v.ndim != 2 or v.shape[1] != 3:
+        fail("v_template", f"expected shape (V, 3), got {v.shape}")
+    V = v.shape[0]
+    if V == 0:
+        fail("v_template", "expected at least one vertex, got 0")
+    arr.update({k: _unwrap(raw[k], k, path, V) for k in REQUIRED_KEYS if k != "v_template"})
     for key in ("v_template", "shapedirs", "posedirs", "J_regressor", "weights"):
         if not np.issubdtype(arr[key].dtype, np.number):
             fail(key, f"expected numbers, got dtype {arr[key].dtype}")
@@ -193,26 +227,8 @@ def read_smpl_file(path: str | Path) -> SMPLData:
         if not np.all(np.isfinite(arr[key])):
             fail(key, "contains NaN or inf")
     v = arr["v_template"]
-    if v.ndim != 2 or v.shape[1] != 3:
-        fail("v_template", f"expected shape (V, 3), got {v.shape}")
-    V = v.shape[0]
-    kt = arr["kintree_table"]
-    if kt.ndim != 2 or kt.shape[0] != 2:
-        fail("kintree_table", f"expected shape (2, J), got {kt.shape}")
-    J = kt.shape[1]
-    if J != NUM_JOINTS:
-        fail("kintree_table", f"expected {NUM_JOINTS} joints (SMPL), got {J}; "
-                              "SMPL-H / SMPL-X models are not supported")
-    ids = kt[1].astype(np.int64)
-    id_to_index = {int(j): i for i, j in enumerate(ids)}
-    parents = np.full(J, -1, dtype=np.int64)
-    for i in range(1, J):
-        p = int(kt[0, i])
-        if p not in id_to_index:
-            fail("kintree_table", f"joint {i} has parent id {p}, which is not a joint id")
-        parents[i] = id_to_index[p]
-        if parents[i] >= i:
-            fail("kintree_table", f"joint {i} has parent {parents[i]}; parents must come first")
+    parents = _parents(arr["kintree_table"], fail)
+    J = len(parents)
     sd = arr["shapedirs"]
     if sd.ndim != 3 or sd.shape[:2] != (V, 3) or sd.shape[2] < 1:
         fail("shapedirs", f"expected shape ({V}, 3, B), got {sd.shape}")
@@ -228,13 +244,64 @@ def read_smpl_file(path: str | Path) -> SMPLData:
     w = arr["weights"]
     if w.shape != (V, J):
         fail("weights", f"expected shape ({V}, {J}), got {w.shape}")
+    # SMPL's weights and regressor rows are convex blends (non-negative, summing to one):
+    # skinning weights summing to s scale each vertex by s about the origin (all zero
+    # collapse the body to a point), and a regressor row summing to 0 puts its joint there.
+    _check_convex_rows(w, "weights", "vertex", fail)
+    _check_convex_rows(jr, "J_regressor", "joint", fail)
     f = arr["f"]
     if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
         fail("f", f"expected integer faces of shape (F, 3), got {f.dtype} {f.shape}")
-    if f.size and (f.min() < 0 or f.max() >= V):
+    if f.shape[0] == 0:
+        fail("f", "expected at least one face, got 0")
+    if f.min() < 0 or f.max() >= V:
         fail("f", f"face indices must lie in [0, {V}), got [{f.min()}, {f.max()}]")
     return SMPLData(v_template=v, shapedirs=sd, posedirs=pd, J_regressor=jr, weights=w,
                     parents=parents, faces=f.astype(np.int64), source=str(path))
+
+
+_ROW_SUM_TOL = 1e-3  # float32 files sum to one within ~1e-6
+
+
+def _check_convex_rows(a: np.ndarray, key: str, row: str, fail: Callable[[str, str], NoReturn]) -> None:
+    """Each row of `a` must be a convex combination: entries >= 0 summing to one."""
+    if a.min() < -_ROW_SUM_TOL:
+        i = int(np.argwhere(a < -_ROW_SUM_TOL)[0][0])
+        fail(key, f"{row} {i} has a negative weight {a[i].min():.6g}; expected weights >= 0")
+    sums = a.sum(axis=1)
+    bad = np.flatnonzero(np.abs(sums - 1.0) > _ROW_SUM_TOL)
+    if bad.size:
+        fail(key, f"the weights of {bad.size} {row}(s) do not sum to 1 (first: {row} {bad[0]}, "
+                  f"sum {sums[bad[0]]:.6g}); each {row}'s weights must sum to 1")
+
+
+def _parents(kt: np.ndarray, fail: Callable[[str, str], NoReturn]) -> np.ndarray:
+    """Parent index per joint from an SMPL kintree_table (2, J) of (parent id, joint id)."""
+    if kt.ndim != 2 or kt.shape[0] != 2:
+        fail("kintree_table", f"expected shape (2, J), got {kt.shape}")
+    J = kt.shape[1]
+    if J != NUM_JOINTS:
+        fail("kintree_table", f"expected {NUM_JOINTS} joints (SMPL), got {J}; "
+                              "SMPL-H / SMPL-X models are not supported")
+    if not (np.issubdtype(kt.dtype, np.integer) or np.issubdtype(kt.dtype, np.floating)):
+        fail("kintree_table", f"expected integer joint ids, got dtype {kt.dtype}")
+    # The root's parent id is unused (official files store 2**32 - 1 there).
+    used = np.concatenate([kt[0, 1:], kt[1]])
+    if not np.all(np.isfinite(used)) or np.any(used != np.round(used)):
+        fail("kintree_table", "expected integer joint ids, got NaN, inf or fractions")
+    ids = kt[1].astype(np.int64)
+    if len(set(ids.tolist())) != J:
+        fail("kintree_table", f"joint ids (row 1) must be unique, got {ids.tolist()}")
+    id_to_index = {int(j): i for i, j in enumerate(ids)}
+    parents = np.full(J, -1, dtype=np.int64)
+    for i in range(1, J):
+        p = int(kt[0, i])
+        if p not in id_to_index:
+            fail("kintree_table", f"joint {i} has parent id {p}, which is not a joint id")
+        parents[i] = id_to_index[p]
+        if parents[i] >= i:
+            fail("kintree_table", f"joint {i} has parent {parents[i]}; parents must come first")
+    return parents
 
 
 def write_smpl_npz(path: str | Path, data: SMPLData, extra: dict | None = None,

@@ -51,6 +51,13 @@ from lidarcap.errors import InputError
 from simulate.noise import IntensityConfig, NoiseConfig
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "configs" / "sensors"
+# The (columns, rate_hz) modes Ouster firmware offers: 512/1024/2048 x 10/20 Hz within
+# columns * Hz <= 20480 (reference/sensors.md 2.3), and 4096 x 5 Hz on select units
+# (ouster-sdk's lidar_mode enum). Any other pair is not a sensor that exists.
+OUSTER_MODES = ((512, 10.0), (512, 20.0), (1024, 10.0), (1024, 20.0), (2048, 10.0), (4096, 5.0))
+# Rays one frame may cast: real sensors stay near 10^6 (VLS-128 at 5 Hz); far beyond,
+# a typo would only be found when the frame's arrays exhaust memory.
+MAX_RAYS_PER_FRAME = 10_000_000
 _IDENTITY = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 
 
@@ -81,7 +88,7 @@ class PatternConfig:
 
     # (N,2) float32 .npy of [azimuth_rad, elevation_rad], relative to the sensor YAML.
     file: str
-    rays_per_frame: int = field(metadata=rng(1, None))
+    rays_per_frame: int = field(metadata=rng(1, MAX_RAYS_PER_FRAME))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +126,9 @@ class Sensor:
         if self.kind == "spinning":
             if self.beams is None or self.columns < 1:
                 raise ConfigError("a spinning sensor needs 'beams' and 'columns' >= 1")
+            if self.columns * self.num_beams > MAX_RAYS_PER_FRAME:
+                raise ConfigError(f"columns: {self.columns} columns x {self.num_beams} beams is more than "
+                                  f"{MAX_RAYS_PER_FRAME:,} rays per frame")
             if self.pattern is not None:
                 raise ConfigError("pattern: only for kind 'pattern'")
             if self.columns * self.column_period > 1.0 / self.rate_hz * (1 + 1e-9):
@@ -245,6 +255,9 @@ def load_sensor(source: str | Path, overrides: dict[str, Any] | None = None) -> 
         if isinstance(data.get(key), dict):
             from_dict(cls, data[key], source=str(path), prefix=key)
     sensor = from_dict(Sensor, data, source=str(path))
+    if _is_ouster(sensor.name):
+        _check_ouster_mode(sensor.columns, sensor.rate_hz, f"{path}: columns {sensor.columns} at rate_hz "
+                                                           f"{sensor.rate_hz:g} ({sensor.name})")
     if sensor.pattern is not None and not Path(sensor.pattern.file).is_absolute():
         resolved = dataclasses.replace(sensor.pattern, file=str(path.parent / sensor.pattern.file))
         sensor = dataclasses.replace(sensor, pattern=resolved)
@@ -291,9 +304,13 @@ def _read_json(path: Path) -> Any:
         raise InputError(f"{path}: cannot read: {exc}") from None
 
 
+def _is_number(v: Any) -> bool:
+    """A finite int or float (YAML/JSON strings and booleans are refused, not converted)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _number_list(value: Any, where: str, n: int | None = None) -> list[float]:
-    ok = isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                         and math.isfinite(v) for v in value)
+    ok = isinstance(value, list) and all(_is_number(v) for v in value)
     if not ok or (n is not None and len(value) != n):
         size = f"{n} " if n is not None else ""
         raise InputError(f"{where}: expected a list of {size}finite numbers")
@@ -329,8 +346,8 @@ def ouster_sensor_dict(meta: Any, path: Path) -> dict:
         raise InputError(f"{path}: beam_altitude_angles is empty")
     az = _number_list(get("beam_azimuth_angles", "beam_intrinsics"), f"{path}: beam_azimuth_angles", n)
     n_x_mm = get("lidar_origin_to_beam_origin_mm", "beam_intrinsics")
-    if not isinstance(n_x_mm, (int, float)) or isinstance(n_x_mm, bool):
-        raise InputError(f"{path}: lidar_origin_to_beam_origin_mm: expected a number")
+    if not _is_number(n_x_mm):
+        raise InputError(f"{path}: lidar_origin_to_beam_origin_mm: expected a finite number, got {n_x_mm!r}")
     n_z_mm = 0.0
     b2l = get("beam_to_lidar_transform", "beam_intrinsics", required=False)
     if b2l is not None:
@@ -345,18 +362,24 @@ def ouster_sensor_dict(meta: Any, path: Path) -> dict:
         columns, rate = int(cols_s), float(rate_s)
     except ValueError:
         raise InputError(f"{path}: lidar_mode: expected '<columns>x<rate>' like '1024x10', got {mode!r}") from None
+    _check_ouster_mode(columns, rate, f"{path}: lidar_mode {mode!r}")
     fmt = get("data_format", required=False) or get("lidar_data_format", required=False) or {}
     if not isinstance(fmt, dict):
         raise InputError(f"{path}: data_format: expected an object")
     if "columns_per_frame" in fmt and fmt["columns_per_frame"] != columns:
-        raise InputError(f"{path}: columns_per_frame {fmt['columns_per_frame']} disagrees with "
+        raise InputError(f"{path}: columns_per_frame {fmt['columns_per_frame']!r} disagrees with "
                          f"lidar_mode {mode!r}")
     if "pixels_per_column" in fmt and fmt["pixels_per_column"] != n:
-        raise InputError(f"{path}: pixels_per_column {fmt['pixels_per_column']} but {n} beam angles")
+        raise InputError(f"{path}: pixels_per_column {fmt['pixels_per_column']!r} but {n} beam angles")
     window = fmt.get("column_window")
     if window is not None:
-        window = [int(v) for v in _number_list(window, f"{path}: column_window", 2)]
+        window = _number_list(window, f"{path}: column_window", 2)
+        if any(v != int(v) for v in window):
+            raise InputError(f"{path}: column_window: expected two integer column indices, got {window}")
+        window = [int(v) for v in window]
     prod = get("prod_line", "sensor_info", required=False) or "ouster"
+    if not isinstance(prod, str):
+        raise InputError(f"{path}: prod_line: expected a string, got {prod!r}")
     n_x, n_z = float(n_x_mm) * 1e-3, float(n_z_mm) * 1e-3
     d = math.hypot(n_x, n_z) if n_z != 0 else n_x
     off = [-a for a in az]
@@ -380,6 +403,18 @@ def ouster_sensor_dict(meta: Any, path: Path) -> dict:
         "noise": {"range_sigma_m": 0.03, "detect_range_m": range_m[1] / 2},
         "source": str(path),
     }
+
+
+def _is_ouster(name: str) -> bool:
+    """Our presets are named ouster-*, metadata files give prod_line OS-1-64, OS-0-128, ..."""
+    n = name.lower().replace("-", "").replace("_", "")
+    return n.startswith(("ouster", "os0", "os1", "os2", "osdome"))
+
+
+def _check_ouster_mode(columns: int, rate_hz: float, where: str) -> None:
+    if (columns, rate_hz) not in OUSTER_MODES:
+        modes = ", ".join(f"{c}x{r:g}" for c, r in OUSTER_MODES)
+        raise InputError(f"{where}: not an Ouster lidar mode; expected one of {modes}")
 
 
 def _ouster_family(prod_line: str) -> str:
@@ -434,6 +469,9 @@ def _velodyne_model(num: int, resolution: float, path: Path) -> _VelodyneTiming:
     raise InputError(f"{path}: {num} lasers; expected a Velodyne with 16, 32, 64 or 128 lasers")
 
 
+_MAX_VELODYNE_OFFSET_M = 1.0
+
+
 def velodyne_sensor_dict(cal: dict, path: Path, rate_hz: float = 10.0) -> dict:
     """Our sensor dict from a ros-drivers/velodyne calibration YAML.
 
@@ -444,6 +482,8 @@ def velodyne_sensor_dict(cal: dict, path: Path, rate_hz: float = 10.0) -> dict:
     if not isinstance(lasers, list) or not lasers:
         raise InputError(f"{path}: lasers: expected a non-empty list of laser entries")
     num = cal.get("num_lasers", len(lasers))
+    if not isinstance(num, int) or isinstance(num, bool):
+        raise InputError(f"{path}: num_lasers: expected an integer, got {num!r}")
     if num != len(lasers):
         raise InputError(f"{path}: num_lasers is {num} but {len(lasers)} laser entries are listed")
     res = cal.get("distance_resolution", 0.002)
@@ -455,8 +495,16 @@ def velodyne_sensor_dict(cal: dict, path: Path, rate_hz: float = 10.0) -> dict:
             raise InputError(f"{path}: lasers[{i}]: expected a mapping")
         for key in ("laser_id", "vert_correction", "rot_correction"):
             v = las.get(key)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            if not _is_number(v):
                 raise InputError(f"{path}: lasers[{i}].{key}: expected a number, got {v!r}")
+        # The driver treats a missing (or null) offset as 0; the offsets are centimetres.
+        for key in ("vert_offset_correction", "horiz_offset_correction"):
+            v = las.get(key)
+            if v is not None and not (_is_number(v) and abs(v) <= _MAX_VELODYNE_OFFSET_M):
+                raise InputError(f"{path}: lasers[{i}].{key}: expected a number of metres within "
+                                 f"+-{_MAX_VELODYNE_OFFSET_M:g}, got {v!r}")
+        if las["laser_id"] != int(las["laser_id"]):
+            raise InputError(f"{path}: lasers[{i}].laser_id: expected an integer, got {las['laser_id']!r}")
         lid = int(las["laser_id"])
         if lid in entries or not 0 <= lid < num:
             raise InputError(f"{path}: lasers[{i}].laser_id {lid}: expected unique ids 0..{num - 1}")

@@ -63,8 +63,11 @@ def stick_model(seed: int = 0, per_bone: int = 6, pose_correctives: bool = True)
                 weights=weights, kintree_table=kintree, f=faces)
 
 
-def write_official_pkl(path, arrays: dict[str, np.ndarray]) -> None:
-    """Pickle like SMPL 1.0: chumpy-wrapped arrays, sparse J_regressor, protocol 2."""
+def write_official_pkl(path, arrays: dict[str, np.ndarray], j_regressor=None) -> None:
+    """Pickle like SMPL 1.0: chumpy-wrapped arrays, sparse J_regressor, protocol 2.
+
+    `j_regressor` replaces the sparse matrix built from the arrays (a test may hand in
+    one whose shape or indices it has tampered with)."""
     chumpy = types.ModuleType("chumpy")
     chumpy_ch = types.ModuleType("chumpy.ch")
 
@@ -82,7 +85,8 @@ def write_official_pkl(path, arrays: dict[str, np.ndarray]) -> None:
     payload = dict(arrays)
     payload["shapedirs"] = Ch(arrays["shapedirs"])
     payload["v_template"] = Ch(arrays["v_template"])
-    payload["J_regressor"] = scipy.sparse.csc_matrix(arrays["J_regressor"])
+    payload["J_regressor"] = (scipy.sparse.csc_matrix(arrays["J_regressor"]) if j_regressor is None
+                              else j_regressor)
     payload["J_regressor_prior"] = scipy.sparse.csc_matrix(arrays["J_regressor"])
     payload["bs_style"] = "lbs"
     payload["bs_type"] = "lrotmin"

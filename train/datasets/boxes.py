@@ -8,6 +8,11 @@ from dataclasses import field
 import numpy as np
 
 from lidarcap.config import choice, rng
+from lidarcap.errors import InputError
+
+# A person's box is some 0.3-2 m on a side. A corrupt label can give any size, and
+# cropping with a 1e300 m box would keep the whole scan as one "pedestrian".
+MAX_PERSON_BOX_SIDE_M = 10.0
 
 
 @dataclasses.dataclass
@@ -26,6 +31,17 @@ class CropOptions:
     ground_eps: float | None = field(default=0.05, metadata=rng(-0.5, 0.5))
     min_points: int = field(default=1, metadata=rng(1, None))
     min_length: int = field(default=1, metadata=rng(1, None))
+
+
+def check_box(center: np.ndarray, size: np.ndarray, yaw: float, where: str,
+              max_side_m: float = MAX_PERSON_BOX_SIDE_M) -> None:
+    """Refuse a box with a non-finite value or a side outside (0, max_side_m]."""
+    values = np.concatenate([np.ravel(center), np.ravel(size), [yaw]])
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{where}: box centre, size or heading is NaN or inf")
+    size = np.asarray(size, dtype=np.float64)
+    if np.any(size <= 0) or np.any(size > max_side_m):
+        raise InputError(f"{where}: box size {size.tolist()} m; expected each side in (0, {max_side_m:g}] m")
 
 
 def rot_z(yaw: float) -> np.ndarray:

@@ -18,7 +18,7 @@ from typing import Iterator
 import numpy as np
 
 from lidarcap.errors import InputError
-from train.datasets.boxes import CropOptions, crop, horizontal_range
+from train.datasets.boxes import MAX_PERSON_BOX_SIDE_M, CropOptions, check_box, crop, horizontal_range
 from train.datasets.records import CropSequence, Reader, Summary, contiguous_runs
 
 FRAME_RATE_HZ = 10.0
@@ -38,6 +38,12 @@ _LEVEL_ORDER = ("easy", "moderate", "hard")
 # Tracking labels give truncation as a level 0/1/2, not a fraction. Level k is read
 # as the bound of the k-th difficulty (an approximation: the devkits do not define it).
 _TRACKING_TRUNCATION = {0: 0.0, 1: 0.30, 2: 0.50}
+# Largest side a cropped box may have: persons are bounded tightly (boxes.py), the other
+# classes (cars to trams) by a bound far above any road vehicle.
+_PERSON_CLASSES = ("Pedestrian", "Person_sitting", "Cyclist")
+_MAX_VEHICLE_SIDE_M = 50.0
+# Rotation parts of real calibrations are orthonormal to ~1e-7.
+_ROTATION_TOL = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +142,11 @@ def read_calib(path: str | Path) -> KittiCalib:
         if values.size != _CALIB_SIZES[canon]:
             raise InputError(f"{path}:{lineno}: key {key}: expected {_CALIB_SIZES[canon]} numbers, "
                              f"got {values.size}")
+        if not np.all(np.isfinite(values)):
+            raise InputError(f"{path}:{lineno}: key {key}: contains NaN or inf")
         found[canon] = values
+        if canon in _CALIB_KEYS:
+            _check_rotation(values.reshape(3, -1)[:, :3], f"{path}:{lineno}: key {key}")
     for canon, names in _CALIB_KEYS.items():
         if canon not in found:
             raise InputError(f"{path}: missing calibration key {' or '.join(names)}")
@@ -145,13 +155,36 @@ def read_calib(path: str | Path) -> KittiCalib:
                       P2=found["P2"].reshape(3, 4) if "P2" in found else None)
 
 
+def _check_rotation(R: np.ndarray, where: str) -> None:
+    """Boxes go from camera to velodyne through the inverse: a singular or scaled
+    matrix would move them anywhere, or fail outright."""
+    det = float(np.linalg.det(R))
+    if det <= 0 or np.abs(R @ R.T - np.eye(3)).max() > _ROTATION_TOL:
+        kind = "singular" if abs(det) < 1e-9 else "not a rotation"
+        raise InputError(f"{where}: the 3x3 rotation part is {kind} (determinant {det:.6g}); "
+                         "expected an orthonormal rotation with determinant 1")
+
+
+_LABEL_FIELDS = ("truncated", "occluded", "alpha", "bbox left", "bbox top", "bbox right", "bbox bottom",
+                 "height", "width", "length", "location x", "location y", "location z", "rotation_y")
+
+
 def _label_from_fields(f: list[str], path: Path, lineno: int, frame: int = -1,
-                       track_id: int = -1) -> KittiLabel:
+                       track_id: int = -1, max_truncation: float = 1.0) -> KittiLabel:
+    """One label row; DontCare rows hold -1 (and -1000, -10) placeholders, which pass."""
     try:
         nums = [float(x) for x in f[1:15]]
     except ValueError:
         raise InputError(f"{path}:{lineno}: expected numeric label fields after the type, "
                          f"got {' '.join(f[1:15])!r}") from None
+    bad = next((name for name, v in zip(_LABEL_FIELDS, nums) if not math.isfinite(v)), None)
+    if bad is not None:
+        raise InputError(f"{path}:{lineno}: field '{bad}' is NaN or inf")
+    if nums[1] not in (-1, 0, 1, 2, 3):
+        raise InputError(f"{path}:{lineno}: field 'occluded' is {f[2]}; expected 0, 1, 2, 3 (or -1)")
+    if not -1 <= nums[0] <= max_truncation:
+        raise InputError(f"{path}:{lineno}: field 'truncated' is {f[1]}; expected a value in "
+                         f"[0, {max_truncation:g}] (or -1)")
     return KittiLabel(type=f[0], truncated=nums[0], occluded=int(nums[1]), alpha=nums[2],
                       bbox=tuple(nums[3:7]), h=nums[7], w=nums[8], l=nums[9],
                       location=tuple(nums[10:13]), rotation_y=nums[13], line=lineno,
@@ -189,7 +222,8 @@ def read_tracking_labels(path: str | Path) -> list[KittiLabel]:
         except ValueError:
             raise InputError(f"{path}:{lineno}: expected integer frame and track_id, "
                              f"got {f[0]!r} {f[1]!r}") from None
-        labels.append(_label_from_fields(f[2:], path, lineno, frame, track_id))
+        # Tracking labels give truncation as a level 0/1/2 rather than a fraction.
+        labels.append(_label_from_fields(f[2:], path, lineno, frame, track_id, max_truncation=2))
     return labels
 
 
@@ -200,7 +234,12 @@ def read_velodyne(path: str | Path) -> np.ndarray:
     if raw.size % 4:
         raise InputError(f"{path}: size {raw.size * 4} B is not a multiple of 16 B "
                          f"(float32 x, y, z, reflectance records)")
-    return raw.reshape(-1, 4)
+    points = raw.reshape(-1, 4)
+    bad = ~np.all(np.isfinite(points), axis=1)
+    if np.any(bad):
+        raise InputError(f"{path}: {int(bad.sum())} of {len(points)} records hold NaN or inf "
+                         f"(first: record {int(np.argmax(bad))})")
+    return points
 
 
 def _data_dir(root: Path, split: str, marker: str) -> Path:
@@ -252,6 +291,8 @@ class _KittiBase(Reader):
         out = []
         for lab in wanted:
             center, size, yaw = lab.velo_box(calib)
+            check_box(center, size, yaw, f"{item}:{lab.line}: {lab.type}",
+                      MAX_PERSON_BOX_SIDE_M if lab.type in _PERSON_CLASSES else _MAX_VEHICLE_SIDE_M)
             pts = crop(scan, center, size, yaw, self.crop)
             if len(pts) == 0:
                 self.summary.skip("no points in box", f"{item}:{lab.line}")
@@ -278,7 +319,7 @@ class KittiObject(_KittiBase):
 
     def _frames(self) -> list[str]:
         base = _data_dir(self.root, self.split, "label_2")
-        return sorted(p.stem for p in (base / "label_2").glob("*.txt"))
+        return sorted(p.stem for p in (base / "label_2").glob("*.txt") if p.is_file())
 
     def units(self) -> list[str]:
         stems = self._frames()
@@ -312,12 +353,15 @@ class KittiTracking(_KittiBase):
     def __init__(self, root: str | Path, split: str = "training", crop: CropOptions | None = None,
                  filters: KittiFilters | None = None, sequences: tuple[str, ...] = ()) -> None:
         super().__init__(root, split, crop, filters)
+        bad = [s for s in sequences if not str(s).isdigit()]
+        if bad:
+            raise InputError(f"sequences: {bad}: expected tracking sequence numbers such as 0012 or 12")
         self.only = {f"{int(s):04d}" for s in sequences}
 
     def units(self) -> list[str]:
         base = _data_dir(self.root, self.split, "label_02")
         return [p.stem for p in sorted((base / "label_02").glob("*.txt"))
-                if not self.only or p.stem in self.only]
+                if p.is_file() and (not self.only or p.stem in self.only)]
 
     def unit_sequences(self, unit: str) -> Iterator[CropSequence]:
         base = _data_dir(self.root, self.split, "label_02")

@@ -43,7 +43,9 @@ def read_ply_points(path: str | Path) -> np.ndarray:
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise InputError(f"{path}: not a PLY file (no 'ply' magic or 'end_header')")
-    body_start = data.index(b"\n", end) + 1
+    body_start = data.find(b"\n", end) + 1
+    if body_start == 0:
+        raise InputError(f"{path}: PLY header ends without a newline after 'end_header'")
     fmt = None
     elements: list[tuple[str, int, list[tuple[str, str | None]]]] = []
     for line in data[:end].decode("ascii", errors="replace").splitlines()[1:]:
@@ -53,6 +55,8 @@ def read_ply_points(path: str | Path) -> np.ndarray:
         if tok[0] == "format" and len(tok) >= 2:
             fmt = tok[1]
         elif tok[0] == "element" and len(tok) == 3:
+            if not tok[2].isdigit():
+                raise InputError(f"{path}: PLY element {tok[1]!r}: expected a count >= 0, got {tok[2]!r}")
             elements.append((tok[1], int(tok[2]), []))
         elif tok[0] == "property" and elements:
             # A list property has no fixed size; it is recorded with type None.
@@ -123,7 +127,11 @@ def read_pose_json(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 def _read_ids(path: Path) -> list[int]:
     ids = []
-    for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a UTF-8 list of sequence ids ({exc})") from None
+    for lineno, line in enumerate(text.splitlines(), 1):
         if line.strip():
             try:
                 ids.append(int(line.strip()))

@@ -30,7 +30,7 @@ from typing import Iterator
 import numpy as np
 
 from lidarcap.errors import InputError
-from train.datasets.boxes import CropOptions, horizontal_range, in_box_mask, transform_points
+from train.datasets.boxes import CropOptions, check_box, horizontal_range, in_box_mask, transform_points
 from train.datasets.records import CropSequence, Reader, Summary, contiguous_runs
 
 FRAME_RATE_HZ = 10.0
@@ -292,8 +292,10 @@ class WaymoV2(Reader):
             if diff[i] > self.max_difficulty:
                 self.summary.skip(f"detection difficulty above {self.max_difficulty}", item)
                 continue
-            boxes.append(_Box(int(ts[i]), str(obj[i]), np.array([c[i] for c in cols[:3]]),
-                              np.array([c[i] for c in cols[3:6]]), float(cols[6][i])))
+            box = _Box(int(ts[i]), str(obj[i]), np.array([c[i] for c in cols[:3]]),
+                       np.array([c[i] for c in cols[3:6]]), float(cols[6][i]))
+            check_box(box.center, box.size, box.heading, f"{path}: row {i} (pedestrian {obj[i]})")
+            boxes.append(box)
         return boxes
 
     def _keypoints(self, path: Path) -> dict[tuple[int, str], tuple[np.ndarray, np.ndarray]]:
