@@ -25,12 +25,12 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from lidarcap.export import export_ply, export_rerun, load_frames
+    from lidarcap.export import export_ply, export_rerun, load_frames, parse_frames
     from motions.body import load_body_model
 
+    selected = parse_frames(args.frames)
     body = load_body_model(args.body)
-    start, _, stop = args.frames.partition(":")
-    frames = load_frames(args.data, args.predictions, slice(int(start or 0), int(stop) if stop else None), body)
+    frames = load_frames(args.data, args.predictions, selected, body)
     written = export_ply(frames, body.faces, args.out)
     print(f"{len(written)} PLY files under {args.out}")
     if args.rerun:

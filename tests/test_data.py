@@ -227,6 +227,30 @@ def test_bad_files(tmp_path):
         WindowDataset([tmp_path / "missing.hdf5"], DataConfig())
 
 
+@pytest.mark.parametrize("key,make,message", [
+    ("pose", lambda h5, v: h5.create_group("pose"), "'pose': expected a dataset, found a group"),
+    ("point_clouds", lambda h5, v: h5.create_group("point_clouds").create_dataset("x", data=v),
+     "'point_clouds': expected a dataset, found a group"),
+    ("pose", lambda h5, v: h5.create_dataset("pose", data=1.0),
+     r"dataset 'pose': expected numbers with one row per frame, got shape \(\) of dtype float64"),
+    ("points_num", lambda h5, v: h5.create_dataset("points_num", data=np.array([b"512"] * 16)),
+     "dataset 'points_num': expected numbers.*dtype \\|S3"),
+    ("is_pad", lambda h5, v: h5.create_group("is_pad"), "'is_pad': expected a dataset, found a group"),
+    ("trans", lambda h5, v: h5.create_dataset("trans", data=v.astype(complex)),
+     "dataset 'trans': expected numbers.*complex128"),
+])
+def test_entries_that_are_not_numeric_datasets(tmp_path, key, make, message):
+    f = _frames(16, np.random.default_rng(7))
+    path = tmp_path / "odd.hdf5"
+    with h5py.File(path, "w") as h5:
+        for k, v in f.items():
+            if k != key:
+                h5[k] = v
+        make(h5, f.get(key, np.zeros(16)))
+    with pytest.raises(InputError, match=f"odd.hdf5: {message}"):
+        WindowDataset([path], DataConfig())
+
+
 def test_config_validation():
     cfg = from_dict(DataConfig, {"train": ["a.hdf5"], "normalize": "centroid",
                                  "augment": {"enabled": True, "scale": [0.8, 1.2]}})

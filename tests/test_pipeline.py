@@ -72,8 +72,8 @@ def test_finetune_starts_from_pretrained_weights(micro_run):
     tmp, _, _ = micro_run
     results = json.loads((tmp / "run/report/results.json").read_text())
     ckpt = {r["name"]: r["checkpoint"] for r in results["runs"]}
-    ft = torch.load(ckpt["finetune"], weights_only=False)
-    sc = torch.load(ckpt["scratch"], weights_only=False)
+    ft = torch.load(ckpt["finetune"], weights_only=True)
+    sc = torch.load(ckpt["scratch"], weights_only=True)
     assert ft["init_from"] == ckpt["pretrain"] and sc["init_from"] is None
     # Fine-tuning takes finetune.overrides; scratch adds scratch_overrides on top.
     lr = {k: yaml.safe_load(Path(ckpt[k]).with_name("config.yaml").read_text())["optim"]["lr"]

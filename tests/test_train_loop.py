@@ -5,8 +5,10 @@ from __future__ import annotations
 import csv
 import dataclasses
 import pathlib
+import random
 import socket
 
+import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
@@ -46,14 +48,33 @@ def _csv_without_time(directory):
     return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
 
 
-def test_resume_continues_exactly(splits, tmp_path):
-    full = loop.train(_cfg(splits, tmp_path / "full", epochs=2))
-    part = loop.train(_cfg(splits, tmp_path / "part", epochs=1))
+def _version_1_rng_state():
+    """How checkpoint version 1 stored a process's RNG states: numpy and Python objects."""
+    return {"torch": torch.get_rng_state(), "python": random.getstate(), "numpy": np.random.get_state()}
+
+
+def test_resume_continues_exactly(splits, tmp_path, monkeypatch):
+    full = loop.train(_cfg(splits, tmp_path / "full", epochs=3))
+    last = tmp_path / "part" / "last.pt"
+    # Epoch 1 is saved as this code did before version 2; epoch 2 resumes from that and
+    # saves version 2; epoch 3 resumes from version 2.
+    with monkeypatch.context() as m:
+        m.setattr(loop, "CHECKPOINT_VERSION", 1)
+        m.setattr(loop, "_rng_state", _version_1_rng_state)
+        part = loop.train(_cfg(splits, tmp_path / "part", epochs=1))
     assert part.epochs_done == 1
-    resumed = loop.train(_cfg(splits, tmp_path / "part", epochs=2), resume=True)
+    # numpy 1 spells the first 'numpy.core.multiarray._reconstruct'.
+    assert {g.replace("numpy.core.", "numpy._core.") for g in
+            torch.serialization.get_unsafe_globals_in_checkpoint(last)} == {
+        "numpy._core.multiarray._reconstruct", "numpy.dtype", "numpy.ndarray"}
+    loop.train(_cfg(splits, tmp_path / "part", epochs=2), resume=True)
+    # Version 2 needs nothing beyond torch's own weights-only set.
+    assert torch.serialization.get_unsafe_globals_in_checkpoint(last) == []
+    assert torch.load(last, weights_only=True)["version"] == 2
+    resumed = loop.train(_cfg(splits, tmp_path / "part", epochs=3), resume=True)
     a = loop.load_checkpoint(tmp_path / "full" / "last.pt")
-    b = loop.load_checkpoint(tmp_path / "part" / "last.pt")
-    assert a["epoch"] == b["epoch"] == 2 and resumed.epochs_done == 2
+    b = loop.load_checkpoint(last)
+    assert a["epoch"] == b["epoch"] == 3 and resumed.epochs_done == 3
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     assert [r["train_loss"] for r in full.history] == [r["train_loss"] for r in resumed.history]
@@ -188,7 +209,8 @@ def ddp_runs(splits, tmp_path_factory):
     real = _no_val(_cfg(splits, d / "real", epochs=1, batch_size=2))
     jobs = [(stand_in, True), (real, False)]
     mp.spawn(_ddp_worker, args=(2, _free_port(), jobs, str(d)), nprocs=2, join=True)
-    states = [[torch.load(d / f"job{j}_rank{r}.pt") for r in range(2)] for j in range(len(jobs))]
+    states = [[torch.load(d / f"job{j}_rank{r}.pt", weights_only=True) for r in range(2)]
+              for j in range(len(jobs))]
     return d, stand_in, states
 
 

@@ -44,7 +44,7 @@ import numpy as np
 
 from lidarcap.atomic import atomic_path, write_bytes, write_text
 from lidarcap.errors import InputError
-from train.data import DataConfig, WindowDataset, load_split
+from train.data import DataConfig, WindowDataset, dataset_keys, load_split
 from train.metrics import M_TO_MM, mpjpe, pck
 from train.surface import point_mesh_distance
 from simulate.layout import SEQ_LEN, read_split
@@ -131,13 +131,6 @@ class CropEvalReport:
     files: list[Path]
 
 
-def _keys(path: Path) -> set[str]:
-    import h5py
-
-    with h5py.File(path, "r") as h5:
-        return set(h5.keys())
-
-
 def markdown(report: dict) -> str:
     lines = ["| placement | point→surface mean (mm) | median (mm) | within 5 cm | parts covered |",
              "|---|---:|---:|---:|---:|"]
@@ -200,7 +193,8 @@ def evaluate_crops(checkpoint: str | Path, data: Sequence[str | Path], out: str 
     bm = load_body_model(cfg.body)
     faces = np.asarray(bm.faces)
     vertex_part = np.argmax(np.asarray(bm.data.weights), axis=1)
-    kp_data = {s.path: read_split(s.path, list(KEYPOINT_KEYS)) if KEYPOINT_KEYS <= _keys(s.path) else None
+    kp_data = {s.path: read_split(s.path, list(KEYPOINT_KEYS))
+               if KEYPOINT_KEYS <= dataset_keys(s.path, KEYPOINT_KEYS) else None
                for s in ds.splits}
 
     rows, per_frame, pred_j, kps, kmask, shown = [], [], [], [], [], []
