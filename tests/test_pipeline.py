@@ -10,6 +10,7 @@ import yaml
 
 from lidarcap.cli import main as cli_main
 from lidarcap.pipeline import load_pipeline_config, run_pipeline
+from tests.test_metrics import loop_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,6 +65,51 @@ def test_report_has_tables_figures_and_stages(micro_run):
     assert stages == ["eval-finetune-on-target", "eval-pretrain-on-source", "eval-pretrain-on-target",
                       "eval-scratch-on-target", "simulate-source", "simulate-target",
                       "train-finetune", "train-pretrain", "train-scratch"]
+
+
+# The report's table columns and the decimals it prints them with.
+TABLE = (("mpjpe", 2), ("pa_mpjpe", 2), ("pck_0.5", 3), ("pck_0.3", 3), ("accel", 2), ("pve", 2))
+
+
+def saved_prediction_summary(predictions: str | Path, frames=None) -> dict:
+    """The official protocol on a predictions.npz, by the plain loops of tests/test_metrics.py:
+    float32 poses on the free body (tiny.yaml's) at β = 0 without translation, joints
+    J_regressor @ vertices, root-aligned. `frames` picks among the unpadded frames."""
+    from motions.body import load_body_model
+
+    with np.load(predictions) as z:
+        keep = z["valid"].astype(bool)
+        pred, gt = z["pred_pose"][keep], z["gt_pose"][keep]
+    body = load_body_model("free")
+    reg = np.asarray(body.data.J_regressor, dtype=np.float64)
+
+    def posed(pose):
+        v = body.forward(pose.astype(np.float32)).vertices.astype(np.float64)
+        j = np.einsum("jv,fvc->fjc", reg, v)
+        return j - j[:, :1], v
+
+    (pj, pv), (gj, gv) = posed(pred), posed(gt)
+    return loop_summary(pj, gj, pv, gv, frames)
+
+
+def table_row(text: str, label: str) -> dict:
+    """The first markdown table row of `label`, as {metric: value}."""
+    row = next(line for line in text.splitlines() if line.startswith(f"| {label} |"))
+    cells = [c.strip() for c in row.strip().strip("|").split("|")[1:]]
+    return {key: float(c) for (key, _), c in zip(TABLE, cells)}
+
+
+def test_report_table_is_the_metric_of_the_saved_predictions(micro_run):
+    """The fine-tuned model's row of the report, recomputed from its predictions.npz."""
+    _, _, report = micro_run
+    results = json.loads((report.parent / "results.json").read_text())
+    ev = next(e for e in results["evaluations"] if e["name"] == "finetune-on-target")
+    want = saved_prediction_summary(ev["predictions"])
+    assert want["n_frames"] == ev["unpadded"]["n_frames"] > 2
+    row = table_row(report.read_text(), "Pretrain + fine-tune, tested on target")
+    for key, digits in TABLE:
+        assert row[key] == pytest.approx(want[key], abs=0.5 * 10 ** -digits + 1e-9), key
+        assert ev["unpadded"][key] == pytest.approx(want[key], rel=1e-6), key
 
 
 def test_finetune_starts_from_pretrained_weights(micro_run):
