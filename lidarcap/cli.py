@@ -8,7 +8,9 @@ lazily so that `lidarcap --help` stays fast.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import sys
 
 from lidarcap import __version__
@@ -40,6 +42,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def describe_os_error(exc: OSError) -> str:
+    """One line for a filesystem error: the path and the cause.
+
+    With a path, the errno's standard text: h5py's messages run over several lines of
+    library internals. Without one (h5py names the file only inside its message) the
+    whole message, on one line.
+    """
+    where = exc.filename
+    if exc.errno and where is not None:
+        cause = os.strerror(exc.errno)
+    else:
+        cause = " ".join(str(exc).split())
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"no space left on {where if where is not None else 'the device'} ({cause})"
+    if where is None:
+        return cause
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    return f"{where}: {cause}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -48,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"lidarcap: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:   # includes h5py's file errors
+        print(f"lidarcap: error: {describe_os_error(exc)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("lidarcap: interrupted", file=sys.stderr)
         return 130

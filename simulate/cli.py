@@ -30,11 +30,12 @@ def _simulate(args: argparse.Namespace) -> int:
         raise InputError(f"--workers: expected a positive number, got {args.workers}")
     cfg = load_simulate_config(args.config, parse_overrides(args.set))
     result = generate(cfg, args.out, resume=args.resume, shard=args.shard, workers=args.workers)
-    if "splits" in result:
-        _print_summary(result)
-    else:
+    # A finished run without summary.json gives {}: nothing to print.
+    if "shard" in result:
         print(f"shard {result['shard'][0]}/{result['shard'][1]} done: {len(result['sequences'])} sequences "
               f"in {args.out}; join the shards with `lidarcap simulate merge`", file=sys.stderr)
+    else:
+        _print_summary(result)
     return 0
 
 

@@ -24,6 +24,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from lidarcap.atomic import atomic_path, write_text
+from lidarcap.atomic import LOCK_NAME, atomic_path, locked, staged, sweep_temporaries, write_text
 from lidarcap.config import ConfigError, choice, from_dict, load_config, rng, to_dict
 from lidarcap.errors import InputError
 from simulate import layout
@@ -141,6 +142,59 @@ class SimulateConfig:
             raise ConfigError("train.sequences + test.sequences: expected at least one sequence")
         if not (self.output.hdf5 or self.output.release):
             raise ConfigError("output: expected hdf5 and/or release to be true")
+
+
+# Peak memory while one sequence is simulated and assembled, in copies of its per-frame
+# arrays: the sequence as simulated, the chunk read back and its padded copy are held at
+# once. Measured: 44 KB per frame (peak RSS, 400 → 1600 frames of one waving sequence at
+# 12 m), about 3 x the 13.6 KB of its fixed-size arrays.
+MEMORY_COPIES = 3
+
+
+def frame_bytes(cfg: SimulateConfig) -> int:
+    """Bytes of the fixed-size arrays of one frame of a sequence (layout.OFFICIAL_KEYS, the
+    extras the simulator writes, and IMU readings when asked for); the variable-length crop
+    points come on top."""
+    extras = ["seq_id", "frame_id", "distance", "sensor_height", "is_pad"]
+    if cfg.output.imu:
+        extras += ["imu_acc", "imu_gyro"]
+    fixed = sum(8 * int(np.prod(shape)) for shape in layout.OFFICIAL_KEYS.values())
+    for key in extras:
+        shape, dtype = layout.EXTRA_KEYS[key]
+        fixed += np.dtype(dtype).itemsize * int(np.prod(shape))
+    return fixed
+
+
+def available_memory() -> int:
+    """Bytes of memory the system can give without swapping (MemAvailable)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+def check_memory(cfg: SimulateConfig, workers: int = 1, available: int | None = None) -> None:
+    """Refuse a sequence length whose frames would not fit in memory, before anything runs.
+
+    A sequence is simulated and written whole, so its frames must fit; each of `workers`
+    processes holds one sequence at a time.
+    """
+    available = available_memory() if available is None else available
+    per = MEMORY_COPIES * frame_bytes(cfg)
+    for split in SPLITS:
+        sc: SplitConfig = getattr(cfg, split)
+        need = sc.frames * per * workers
+        if sc.sequences and need > available:
+            at_once = f" x {workers} workers" if workers > 1 else ""
+            raise ConfigError(
+                f"{split}.frames: {sc.frames} frames in one sequence need about {need / 2**30:.1f} GiB of memory "
+                f"({per / 1024:.0f} KiB a frame{at_once}) while it is simulated, more than the "
+                f"{available / 2**30:.1f} GiB available; use more, shorter sequences ({split}.sequences) "
+                f"of at most {available // (per * workers)} frames")
 
 
 def load_simulate_config(path: str | Path, overrides: dict[str, Any] | None = None) -> SimulateConfig:
@@ -259,6 +313,24 @@ class Context:
             from motions.clips import load_clip
             self._clips[path] = load_clip(path, body=self.body)
         return self._clips[path]
+
+    def check_motions(self) -> None:
+        """Load every clip file and make each styled kind at both ends of its style ranges, so
+        that a bad entry fails before anything is written, not sequences into a run."""
+        from motions.library import canonical_kind, make_clip
+
+        m = self.cfg.motions
+        for path in m.clips:
+            self.clip_file(Path(path))
+        for kind in m.kinds:
+            canonical_kind(kind)
+            style = m.style.get(kind, {})
+            for end in (0, 1) if style else ():
+                try:
+                    make_clip(kind, 1.0, m.fps, 0, body=self.body,
+                              **{k: v[end] if isinstance(v, list) else v for k, v in style.items()})
+                except InputError as exc:
+                    raise InputError(f"motions.style.{kind}: {exc}") from None
 
 
 # ------------------------------------------------------------------ one sequence
@@ -509,18 +581,65 @@ def save_chunk(path: Path, result: dict[str, Any]) -> None:
             np.savez(fh, **arrays)
 
 
-def load_chunk(path: Path) -> dict[str, Any]:
+# Per-frame arrays every chunk holds (simulate_sequence); _pad adds is_pad.
+CHUNK_FRAME_KEYS = tuple(layout.OFFICIAL_KEYS) + ("seq_id", "frame_id", "distance", "sensor_height")
+
+
+def load_chunk(path: Path, plan: SequencePlan | None = None) -> dict[str, Any]:
+    """A sequence from its chunk file, checked before any of it is used.
+
+    Chunks may come from other machines (merge), and their sequence name and frame
+    numbers become paths of the release layout: a chunk must hold a valid sequence name
+    (the sequence of `plan`, when given: its name, index and split) and whole, finite
+    arrays of the layout's shapes.
+    """
+    def bad(field: str, expected: str, got: object) -> InputError:
+        return InputError(f"{path}: field '{field}': expected {expected}, got {got}; "
+                          "delete the chunk and run its simulation again with --resume")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            frames = {k[2:]: z[k] for k in z.files if k.startswith("f_")}
-            ragged = {}
-            for k in z.files:
-                if k.startswith("r_"):
-                    flat, off = z[k], z[f"o_{k[2:]}"]
-                    ragged[k[2:]] = [flat[off[i]:off[i + 1]] for i in range(len(off) - 1)]
-            meta = json.loads(str(z["meta"]))
-    except (OSError, ValueError, KeyError) as exc:
-        raise InputError(f"{path}: unreadable chunk file ({exc}); delete it and run again with --resume") from None
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError("a single array, not an .npz archive")
+        with z:
+            arrays = {k: z[k] for k in z.files}
+        meta = json.loads(str(arrays.pop("meta")))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{path}: unreadable chunk file ({exc}); delete it and run its simulation "
+                         "again with --resume") from None
+    if not isinstance(meta, dict):
+        raise bad("meta", "a JSON object", type(meta).__name__)
+    layout.check_sequence_name(meta.get("name"), f"{path}: field 'meta.name'")
+    for key in ("name", "index", "split") if plan is not None else ():
+        if meta.get(key) != getattr(plan, key):
+            raise bad(f"meta.{key}", f"{getattr(plan, key)!r} (sequence {plan.name} of this config)",
+                      repr(meta.get(key)))
+    for key in ("empty", "tilt_deg"):   # read by the summary
+        if not isinstance(meta.get(key), (int, float)) or isinstance(meta.get(key), bool):
+            raise bad(f"meta.{key}", "a number", repr(meta.get(key)))
+    frames = {k[2:]: v for k, v in arrays.items() if k.startswith("f_")}
+    missing = [k for k in CHUNK_FRAME_KEYS if k not in frames]
+    if missing:
+        raise bad("f_" + missing[0], "a per-frame array", "none")
+    n = len(frames["pose"])
+    for key, arr in frames.items():
+        shape = layout.OFFICIAL_KEYS.get(key, layout.EXTRA_KEYS.get(key, (None,))[0])
+        if shape is None:
+            raise bad(f"f_{key}", "a per-frame array of the layout", "an unknown key")
+        layout.check_rows(key, arr, shape, n, str(path))
+    fid = frames["frame_id"]
+    if fid.dtype.kind not in "iu" or np.any(fid < 0):
+        raise bad("f_frame_id", "integers >= 0 (they name the release files)",
+                  f"dtype {fid.dtype}" if fid.dtype.kind not in "iu" else int(fid.min()))
+    ragged = {}
+    for key, (shape, _) in layout.RAGGED_KEYS.items():
+        flat, off = arrays.get(f"r_{key}"), arrays.get(f"o_{key}")
+        if flat is None or off is None or flat.shape[1:] != shape:
+            raise bad(f"r_{key}", f"rows of shape {shape} and their offsets o_{key}",
+                      "none" if flat is None or off is None else f"shape {flat.shape}")
+        if (off.shape != (n + 1,) or off.dtype.kind not in "iu" or off[0] != 0 or off[-1] != len(flat)
+                or np.any(np.diff(off) < 0)):
+            raise bad(f"o_{key}", f"{n + 1} increasing offsets from 0 to {len(flat)}", f"shape {off.shape}")
+        ragged[key] = [flat[off[i]:off[i + 1]] for i in range(n)]
     return {"frames": frames, "ragged": ragged, "meta": meta}
 
 
@@ -540,91 +659,139 @@ def _work(out: str, plan: SequencePlan) -> int:
     return plan.frames
 
 
-def _read_json(path: Path) -> dict:
+def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise InputError(f"{path}: unreadable ({exc})") from None
 
 
+def _check_empty(out: Path) -> None:
+    # A lock file alone is what a run killed while starting leaves.
+    if out.exists() and (not out.is_dir() or any(p.name != LOCK_NAME for p in out.iterdir())):
+        raise InputError(f"{out}: exists and is not empty; choose an empty or new --out")
+
+
 def _check_out(out: Path, digest: str, shard: tuple[int, int], resume: bool) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: --out must be a directory, not a file")
     run = out / "run.json"
-    if run.is_file():
-        if not resume:
-            raise InputError(f"{out}: already holds a simulation; pass --resume to continue it "
-                             "or choose an empty --out")
-        stored = _read_json(run)
-        if stored.get("digest") != digest:
-            raise InputError(f"{out}: was started with a different config or input files; "
-                             "--resume needs the same ones (or choose an empty --out)")
-        if tuple(stored.get("shard", ())) != shard:
-            raise InputError(f"{out}: was started as shard {stored.get('shard')}, not {list(shard)}")
-    elif out.exists() and any(out.iterdir()):
-        raise InputError(f"{out}: exists and is not empty; choose an empty or new --out")
+    if not run.is_file():
+        _check_empty(out)
+        return
+    if not resume:
+        raise InputError(f"{out}: already holds a simulation; pass --resume to continue it "
+                         "or choose an empty --out")
+    stored = _read_json(run)
+    if not isinstance(stored, dict):
+        raise InputError(f"{run}: expected a JSON object with 'digest' and 'shard', got {type(stored).__name__}")
+    if stored.get("digest") != digest:
+        raise InputError(f"{out}: was started with a different config or input files; "
+                         "--resume needs the same ones (or choose an empty --out)")
+    if stored.get("shard") != list(shard):
+        raise InputError(f"{out}: was started as shard {stored.get('shard')}, not {list(shard)}")
+
+
+def _finished(out: Path) -> dict | None:
+    """The summary of the finished run in `out` ({} when it wrote none), or None."""
+    if not (out / COMPLETE_MANIFEST).is_file():
+        return None
+    return _read_json(out / "summary.json") if (out / "summary.json").is_file() else {}
+
+
+def _simulate_chunks(cfg: SimulateConfig, ctx: Context, out: Path, todo: list[SequencePlan], workers: int,
+                     bar) -> None:
+    """Simulate the sequences `todo` into their chunk files, in `workers` processes."""
+    if workers <= 1 or len(todo) <= 1:
+        for plan in todo:
+            save_chunk(chunk_path(out, plan.index), simulate_sequence(ctx, plan))
+            bar.update(plan.frames)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    # One BLAS thread per worker: the workers already fill the cores.
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_init_worker, initargs=(to_dict(cfg),)) as pool:
+            for fut in as_completed([pool.submit(_work, str(out), p) for p in todo]):
+                bar.update(fut.result())
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def generate(cfg: SimulateConfig, out: str | Path, *, resume: bool = False, shard: str | None = None,
              workers: int = 1, progress: bool = True) -> dict:
-    """Run (or continue) a simulation into `out`. Returns the summary (or the shard's manifest)."""
+    """Run (or continue) a simulation into `out`. Returns the summary (or the shard's manifest).
+
+    Nothing is written until every input has been loaded and checked; `out` is locked for
+    the run, and the dataset files appear together once all are written.
+    """
     from tqdm import tqdm
 
     out = Path(out)
     part = parse_shard(shard)
     digest = input_digest(cfg)
     _check_out(out, digest, part, resume)
-    if (out / COMPLETE_MANIFEST).is_file():
-        return _read_json(out / "summary.json") if (out / "summary.json").is_file() else {}
-    write_text(out / CONFIG_NAME, config_text(cfg))
-    write_text(out / "run.json", json.dumps({"digest": digest, "shard": list(part)}))
-    plans = [p for p in plan_sequences(cfg) if p.index % part[1] == part[0]]
-    todo = [p for p in plans if not chunk_path(out, p.index).is_file()]
-    bar = tqdm(total=sum(p.frames for p in plans), initial=sum(p.frames for p in plans) - sum(p.frames for p in todo),
-               unit="frame", desc="simulate", disable=not progress)
-    try:
-        if workers <= 1 or len(todo) <= 1:
-            ctx = Context(cfg) if todo else None
-            for plan in todo:
-                save_chunk(chunk_path(out, plan.index), simulate_sequence(ctx, plan))
-                bar.update(plan.frames)
-        else:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-            # One BLAS thread per worker: the workers already fill the cores.
-            saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-            os.environ.update({k: "1" for k in _THREAD_VARS})
-            try:
-                with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_init_worker, initargs=(to_dict(cfg),)) as pool:
-                    for fut in as_completed([pool.submit(_work, str(out), p) for p in todo]):
-                        bar.update(fut.result())
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
-    finally:
-        bar.close()
-    if part[1] > 1:
-        manifest = {"digest": digest, "shard": list(part), "sequences": [p.index for p in plans]}
-        write_text(out / SHARD_MANIFEST, json.dumps(manifest))
-        return manifest
-    summary = assemble(cfg, {p.index: chunk_path(out, p.index) for p in plans}, out)
-    _finish(cfg, out, digest, [out])
+    if (done := _finished(out)) is not None:
+        return done
+    check_memory(cfg, workers)
+    ctx = Context(cfg)
+    ctx.check_motions()
+    with locked(out):
+        # Again under the lock: another run may have started or finished here meanwhile.
+        _check_out(out, digest, part, resume)
+        if (done := _finished(out)) is not None:
+            return done
+        sweep_temporaries(out)
+        write_text(out / CONFIG_NAME, config_text(cfg))
+        write_text(out / "run.json", json.dumps({"digest": digest, "shard": list(part)}))
+        plans = [p for p in plan_sequences(cfg) if p.index % part[1] == part[0]]
+        todo = [p for p in plans if not chunk_path(out, p.index).is_file()]
+        total = sum(p.frames for p in plans)
+        with tqdm(total=total, initial=total - sum(p.frames for p in todo), unit="frame", desc="simulate",
+                  disable=not progress) as bar:
+            _simulate_chunks(cfg, ctx, out, todo, workers, bar)
+        if part[1] > 1:
+            manifest = {"digest": digest, "shard": list(part), "sequences": [p.index for p in plans]}
+            write_text(out / SHARD_MANIFEST, json.dumps(manifest))
+            return manifest
+        with staged(out, "assemble") as stage:
+            summary = assemble(cfg, {p.index: chunk_path(out, p.index) for p in plans}, stage)
+        _finish(cfg, out, digest, [out])
     return summary
 
 
+def _shard_manifest(shard_dir: Path) -> dict:
+    path = shard_dir / SHARD_MANIFEST
+    if not path.is_file():
+        raise InputError(f"{shard_dir}: not a finished shard (no {SHARD_MANIFEST}); run it to the end "
+                         "with --resume first")
+    m = _read_json(path)
+
+    def whole(x: object) -> bool:
+        return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+    if not (isinstance(m, dict) and isinstance(m.get("digest"), str)
+            and isinstance(m.get("shard"), list) and len(m["shard"]) == 2 and all(map(whole, m["shard"]))
+            and m["shard"][0] < m["shard"][1]
+            and isinstance(m.get("sequences"), list) and all(map(whole, m["sequences"]))):
+        raise InputError(f"{path}: expected {{\"digest\": text, \"shard\": [i, N], \"sequences\": [index, ...]}} "
+                         "as `simulate --shard` writes it")
+    return m
+
+
 def merge(shard_dirs: list[str | Path], out: str | Path) -> dict:
-    """Assemble the chunks of shards 0..N-1 of one simulation into the dataset one run would give."""
+    """Assemble the chunks of shards 0..N-1 of one simulation into the dataset one run would give.
+
+    `out` is locked while it is written, and holds nothing unless the merge succeeds.
+    """
     dirs = [Path(d) for d in shard_dirs]
-    manifests = []
-    for d in dirs:
-        if not (d / SHARD_MANIFEST).is_file():
-            raise InputError(f"{d}: not a finished shard (no {SHARD_MANIFEST}); run it to the end "
-                             "with --resume first")
-        manifests.append(_read_json(d / SHARD_MANIFEST))
+    manifests = [_shard_manifest(d) for d in dirs]
     digests = {m["digest"] for m in manifests}
     if len(digests) != 1:
         raise InputError(f"shards {[str(d) for d in dirs]} come from different configs or inputs")
@@ -635,8 +802,7 @@ def merge(shard_dirs: list[str | Path], out: str | Path) -> dict:
                          f"{sorted(tuple(m['shard']) for m in manifests)}")
     cfg = load_simulate_config(dirs[0] / CONFIG_NAME)
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(f"{out}: exists and is not empty; choose an empty or new --out")
+    _check_empty(out)
     owner = {i: d for d, m in zip(dirs, manifests) for i in m["sequences"]}
     chunks = {}
     for plan in plan_sequences(cfg):
@@ -645,10 +811,13 @@ def merge(shard_dirs: list[str | Path], out: str | Path) -> dict:
             raise InputError(f"{path}: missing chunk of sequence {plan.name}")
         chunks[plan.index] = path
     digest = digests.pop()
-    write_text(out / CONFIG_NAME, config_text(cfg))
-    write_text(out / "run.json", json.dumps({"digest": digest, "shard": [0, 1]}))
-    summary = assemble(cfg, chunks, out)
-    _finish(cfg, out, digest, [])
+    with locked(out):
+        _check_empty(out)
+        with staged(out, "merge") as stage:
+            write_text(stage / CONFIG_NAME, config_text(cfg))
+            write_text(stage / "run.json", json.dumps({"digest": digest, "shard": [0, 1]}))
+            summary = assemble(cfg, chunks, stage)
+        _finish(cfg, out, digest, [])
     return summary
 
 
@@ -700,14 +869,14 @@ def assemble(cfg: SimulateConfig, chunks: dict[int, Path], out: Path) -> dict:
         with contextlib.ExitStack() as stack:
             writer = None
             for plan in (p for p in plans if p.split == split):
-                r = load_chunk(chunks[plan.index])
+                r = load_chunk(chunks[plan.index], plan)
                 metas.append(r["meta"])
                 sizes = np.array([len(pts) for pts in r["ragged"]["raw_points"]], dtype=int)
                 counts.append(sizes)
                 dist.append(r["frames"]["distance"])
                 if not len(r["frames"]["pose"]):
                     continue
-                names.append(r["meta"]["name"])
+                names.append(plan.name)
                 seen = np.flatnonzero(sizes)
                 candidates.append(_Candidates(split, plan.index, seen, r["frames"]["distance"][seen]))
                 if cfg.output.hdf5:
@@ -719,7 +888,7 @@ def assemble(cfg: SimulateConfig, chunks: dict[int, Path], out: Path) -> dict:
                     writer.append(frames, ragged if cfg.output.raw else None)
                 if cfg.output.release:
                     f = r["frames"]
-                    release.write_sequence(out, r["meta"]["name"], f["frame_id"], r["ragged"]["raw_points"],
+                    release.write_sequence(out, plan.name, f["frame_id"], r["ragged"]["raw_points"],
                                            f["pose"], f["shape"], f["trans"], cfg.output.ply_format == "binary")
             if writer is not None:
                 writer.attrs["sequences"] = json.dumps(metas, sort_keys=True)
@@ -755,10 +924,12 @@ def _scan_examples(cfg: SimulateConfig, chunks: dict[int, Path], candidates: lis
     order = np.argsort(np.concatenate([c.distance for c in candidates]), kind="stable")
     picks = order[np.linspace(0, len(order) - 1, min(count, len(order))).round().astype(int)]
     body = load_body_model(cfg.body)
+    plans = plan_sequences(cfg)
     out: list[dict | None] = [None] * len(picks)
     # Each picked sequence is read once, in sequence order.
     for c in sorted(set(owner[picks].tolist())):
-        r = load_chunk(chunks[candidates[c].index])
+        index = candidates[c].index
+        r = load_chunk(chunks[index], plans[index])
         f, split = r["frames"], candidates[c].split
         for slot in np.flatnonzero(owner[picks] == c):
             i = int(frame[picks[slot]])

@@ -12,6 +12,9 @@ This module must stay importable without the ray caster.
 from __future__ import annotations
 
 import contextlib
+import os
+import re
+import tempfile
 from pathlib import Path
 from typing import Iterable, Mapping
 
@@ -55,6 +58,19 @@ RAGGED_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
     "raw_intensity": ((), "float32"),
     "raw_label": ((), "int32"),   # geometry id of each crop point (0 = the subject)
 }
+
+
+# A sequence name becomes a folder of the release layout (labels/3d/*/<name>/) and a line
+# of train.txt: one path component of letters, digits, '_' and '-', never '.' or '..'.
+SEQUENCE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+
+
+def check_sequence_name(name: object, where: str) -> str:
+    """`name` if it is a valid sequence name; else InputError naming `where` (the file and field)."""
+    if not isinstance(name, str) or not SEQUENCE_NAME.fullmatch(name):
+        raise InputError(f"{where}: expected a sequence name of up to 64 letters, digits, '_' or '-' "
+                         f"(one path component), got {name!r}")
+    return name
 
 
 def fix_points_num(points: np.ndarray, rng: np.random.Generator, n: int = NUM_POINTS) -> np.ndarray:
@@ -111,7 +127,7 @@ def pad_to_windows(n_frames: int, seq_len: int = SEQ_LEN) -> np.ndarray:
 CHUNK_BYTES = 1 << 16
 
 
-def _check(name: str, arr: np.ndarray, shape: tuple[int, ...], n: int | None, where: str, first: int = 0) -> None:
+def check_rows(name: str, arr: np.ndarray, shape: tuple[int, ...], n: int | None, where: str, first: int = 0) -> None:
     if arr.shape[1:] != shape or (n is not None and arr.shape[0] != n):
         want = ("N",) + shape if n is None else (n,) + shape
         raise InputError(f"{where}: dataset '{name}': expected shape {want}, got {arr.shape}")
@@ -134,38 +150,71 @@ class SplitWriter:
         self.attrs: dict[str, object] = dict(attrs or {})
         self.rows = 0
         self._keys: tuple[frozenset[str], frozenset[str]] | None = None
-        self._stack: contextlib.ExitStack | None = None
+        self._atomic: contextlib.AbstractContextManager[Path] | None = None
         self._h5: h5py.File | None = None
         self._ds: dict[str, h5py.Dataset] = {}
 
     def __enter__(self) -> SplitWriter:
-        with contextlib.ExitStack() as stack:
-            tmp = stack.enter_context(atomic_path(self.path))
+        self._atomic = atomic_path(self.path)
+        tmp = self._atomic.__enter__()
+        try:
             # A chunk cache of two chunks per dataset holds the chunk a block ends in. HDF5's
             # default (1 MiB per dataset) made the resident memory grow by ~70 MB over 150
             # appended blocks of 256 frames; with this, by ~5 MB (measured).
-            self._h5 = stack.enter_context(h5py.File(tmp, "w", rdcc_nbytes=2 * CHUNK_BYTES))
-            self._stack = stack.pop_all()
+            self._h5 = h5py.File(tmp, "w", rdcc_nbytes=2 * CHUNK_BYTES)
+        except BaseException as err:
+            self._atomic.__exit__(type(err), err, err.__traceback__)
+            raise
         return self
 
     def __exit__(self, *exc) -> bool:
-        stack, self._stack = self._stack, None
-        if exc[0] is None:
+        atomic, self._atomic = self._atomic, None
+        err = exc[1]
+        if err is None:
             try:
                 if self._keys is None:
                     raise InputError(f"{self.path}: no frames were written")
                 for k, v in self.attrs.items():
                     self._h5.attrs[k] = v
-            except BaseException as err:
-                stack.__exit__(type(err), err, err.__traceback__)
-                raise
-        return stack.__exit__(*exc)
+                self._h5.close()
+            except BaseException as e:
+                err = e
+        if err is None:
+            self._h5 = None
+            self._ds.clear()
+            return atomic.__exit__(None, None, None)
+        # Before the datasets are let go: dropping the last reference to one flushes it.
+        self._discard()
+        self._ds.clear()
+        # atomic_path removes the temporary file and raises `err` again (or the same error
+        # naming self.path); returning False re-raises an error of the `with` block.
+        atomic.__exit__(type(err), err, err.__traceback__)
+        if err is not exc[1]:
+            raise err
+        return False
+
+    def _discard(self) -> None:
+        """Close a file that is being thrown away, whatever state a failed write left it in.
+
+        After a failed write (a full disk) HDF5 still holds dirty data that it tries to
+        write again when the file is closed; that fails too, leaves the file half-closed and
+        the interpreter then crashes at exit (segfault, measured). Pointing the file's
+        descriptor at a file in memory first lets the close succeed; the file is deleted
+        anyway. (Not /dev/null: HDF5 sets the file's length on close, which /dev/null refuses.)
+        """
+        h5, self._h5 = self._h5, None
+        if h5 is None or not h5.id.valid:
+            return
+        with (os.fdopen(os.memfd_create("discarded.hdf5"), "wb") if hasattr(os, "memfd_create")
+              else tempfile.TemporaryFile()) as sink:
+            os.dup2(sink.fileno(), h5.id.get_vfd_handle())
+            h5.close()
 
     def append(self, frames: Mapping[str, np.ndarray],
                ragged: Mapping[str, Iterable[np.ndarray]] | None = None) -> None:
         """Add one block: every official key with n rows, optional EXTRA_KEYS, and
         RAGGED_KEYS names mapped to n per-frame arrays."""
-        if self._stack is None:
+        if self._h5 is None:
             raise RuntimeError("SplitWriter.append outside its `with` block")
         where = str(self.path)
         missing = [k for k in OFFICIAL_KEYS if k not in frames]
@@ -180,12 +229,12 @@ class SplitWriter:
         block: dict[str, np.ndarray] = {}
         for key, shape in OFFICIAL_KEYS.items():
             block[key] = np.asarray(frames[key], dtype=np.float64)
-            _check(key, block[key], shape, n, where, self.rows)
+            check_rows(key, block[key], shape, n, where, self.rows)
         for key, arr in frames.items():
             if key in EXTRA_KEYS:
                 shape, dtype = EXTRA_KEYS[key]
                 block[key] = np.asarray(arr).astype(dtype)
-                _check(key, block[key], shape, n, where, self.rows)
+                check_rows(key, block[key], shape, n, where, self.rows)
         flat: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for key, rows in (ragged or {}).items():
             if key not in RAGGED_KEYS:
@@ -279,7 +328,7 @@ def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str,
                 raise InputError(f"{path}: dataset '{key}' is unreadable ({exc}); truncated file?") from None
             shape = OFFICIAL_KEYS.get(key, EXTRA_KEYS.get(key, (None,))[0])
             if shape is not None:
-                _check(key, arr, shape, n, str(path))
+                check_rows(key, arr, shape, n, str(path))
             out[key] = arr
     return out
 

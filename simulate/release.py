@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarcap.atomic import write_bytes, write_text
+from simulate.layout import check_sequence_name
 
 
 def ply_bytes(points: np.ndarray, binary: bool = True) -> bytes:
@@ -37,6 +38,7 @@ def write_sequence(root: str | Path, seq: str, frame_ids: np.ndarray, points: li
                    pose: np.ndarray, betas: np.ndarray, trans: np.ndarray, binary: bool = True) -> None:
     """One sequence's segment .ply and pose .json files; frame_ids are 0-based."""
     root = Path(root)
+    check_sequence_name(seq, f"{root}: sequence name")
     seg = root / "labels" / "3d" / "segment" / seq
     lab = root / "labels" / "3d" / "pose" / seq
     for i, f in enumerate(frame_ids):
@@ -47,4 +49,6 @@ def write_sequence(root: str | Path, seq: str, frame_ids: np.ndarray, points: li
 
 
 def write_split_list(root: str | Path, split: str, seqs: list[str]) -> None:
+    for s in seqs:
+        check_sequence_name(s, f"{root}/{split}.txt: sequence name")
     write_text(Path(root) / f"{split}.txt", "".join(f"{s}\n" for s in seqs))

@@ -189,6 +189,17 @@ def test_ascii_ply_reads_back(tmp_path):
         np.testing.assert_array_equal(np.asarray(trimesh.load(p).vertices), pts)
 
 
+def test_release_writer_refuses_names_that_leave_its_root(tmp_path):
+    from simulate.release import write_sequence, write_split_list
+    root = tmp_path / "root"
+    one = np.zeros((1, 3))
+    with pytest.raises(InputError, match="sequence name"):
+        write_sequence(root, "../../../../x", np.array([0]), [one], np.zeros((1, 72)), np.zeros((1, 10)), one)
+    with pytest.raises(InputError, match=r"train\.txt: sequence name"):
+        write_split_list(root, "train", ["1", "2\n../x"])
+    assert not any(tmp_path.rglob("*.*"))
+
+
 def test_summary_and_pictures(single_run):
     out, _, summary = single_run
     assert summary["splits"]["train"]["frames"] == 40 and summary["splits"]["test"]["frames"] == 18
@@ -477,9 +488,9 @@ def test_assemble_streams_the_concatenated_dataset(assets, tmp_path, monkeypatch
     alive, most = [], [0]
     real_load = dataset.load_chunk
 
-    def load(path):
+    def load(path, plan):
         most[0] = max(most[0], sum(ref() is not None for ref in alive))
-        r = real_load(path)
+        r = real_load(path, plan)
         alive.append(weakref.ref(r["frames"]["pose"]))
         return r
     shown = []

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from lidarcap.errors import InputError
-from simulate.layout import (SplitWriter, fix_points_num, frame_points, pad_to_windows, read_split, unfix_points,
+from simulate.layout import (SplitWriter, check_sequence_name, fix_points_num, frame_points, pad_to_windows, read_split, unfix_points,
                              write_split)
 
 
@@ -179,3 +179,51 @@ def test_split_writer_validates_each_block(tmp_path):
     np.testing.assert_array_equal(back["trans"], first["trans"])
     np.testing.assert_array_equal(back["distance"], first["distance"])
     assert [len(r) for r in back["raw_points"]] == [len(r) for r in first_ragged["raw_points"]]
+
+
+def test_split_writer_fails_cleanly_when_the_disk_fills(tmp_path):
+    """On a full disk (a 256 KiB tmpfs) the writer raises one OSError naming its file, leaves
+    nothing behind, and the process exits normally. Before: HDF5 failed again while closing
+    the file and the interpreter segfaulted at exit."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(disk)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("mounting a tmpfs needs root; tests/test_cli_errors.py covers ENOSPC by monkeypatching")
+    script = """
+import errno, sys
+import numpy as np
+from simulate.layout import SplitWriter
+rng = np.random.default_rng(0)
+n = 40
+frames = dict(pose=rng.normal(size=(n, 72)), shape=np.zeros((n, 10)), trans=rng.normal(size=(n, 3)),
+              point_clouds=rng.normal(size=(n, 512, 3)), points_num=np.full(n, 512.0),
+              full_joints=rng.normal(size=(n, 24, 3)))
+try:
+    with SplitWriter(sys.argv[1]) as w:
+        for _ in range(10):
+            w.append(frames)
+except OSError as exc:
+    print(errno.errorcode[exc.errno], exc.filename)
+"""
+    path = disk / "s.hdf5"
+    try:
+        run = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
+                             timeout=60, cwd=Path(__file__).resolve().parent.parent)
+        assert run.returncode == 0, run.stderr   # -11 before the fix
+        assert run.stdout.split() == ["ENOSPC", str(path)]
+        assert "Traceback" not in run.stderr and not list(disk.iterdir())
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_sequence_names_are_one_safe_path_component():
+    for good in ("1", "184", "seq_01", "A-b", "x" * 64):
+        assert check_sequence_name(good, "f") == good
+    for bad in ("", ".", "..", "../x", "../../../../tmp/x", "a/b", "/abs", ".hidden", "-x", "x\n", "x y",
+                "x" * 65, 3, None, ["1"]):
+        with pytest.raises(InputError, match=r"chunk\.npz: field 'meta\.name': expected a sequence name"):
+            check_sequence_name(bad, "chunk.npz: field 'meta.name'")
