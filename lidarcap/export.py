@@ -93,7 +93,7 @@ def load_frames(data: str | Path, predictions: str | Path | None, frames: slice,
     out = []
     for k, i in enumerate(idx):
         # A frame that scanned nothing still holds a filled-in cloud; it shows no points.
-        points = np.zeros((0, 3)) if counts[i] == 0 else frame_points(arrays["point_clouds"][i], counts[i])
+        points = frame_points(arrays["point_clouds"][i], counts[i])
         item = {"index": i, "points": points, "gt": gt.vertices[k]}
         if pr is not None:
             item["pred"] = pr.vertices[k]

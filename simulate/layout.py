@@ -108,6 +108,8 @@ def unfix_points(cloud: np.ndarray, num: int) -> np.ndarray | None:
 
 def frame_points(cloud: np.ndarray, num: int) -> np.ndarray:
     """A frame's points for display and scoring: the raw ones where recoverable, else the cloud."""
+    if int(num) == 0:
+        return cloud[:0]
     raw = unfix_points(cloud, num)
     return cloud if raw is None else raw
 
@@ -311,19 +313,21 @@ def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str,
     with h5:
         if "pose" not in h5:
             raise InputError(f"{path}: dataset 'pose' is missing; not a LiDARCap split file")
-        n = h5["pose"].shape[0]
+        n = _dataset(h5, "pose", path).shape[0]
         for key in keys:
             if key not in h5:
                 raise InputError(f"{path}: dataset '{key}' is missing")
             try:
                 if key in RAGGED_KEYS:
-                    flat = h5[key][()]
-                    off = h5[f"{key}_offsets"][()]
-                    if len(off) != n + 1 or off[-1] != len(flat):
-                        raise InputError(f"{path}: dataset '{key}_offsets' does not match {n} frames")
+                    flat = _dataset(h5, key, path)[()]
+                    off = _dataset(h5, f"{key}_offsets", path)[()]
+                    if (off.dtype.kind not in "iu" or len(off) != n + 1 or off[0] != 0 or off[-1] != len(flat)
+                            or np.any(np.diff(off) < 0)):
+                        raise InputError(f"{path}: dataset '{key}_offsets': expected {n + 1} non-decreasing "
+                                         f"integer offsets from 0 to {len(flat)}")
                     out[key] = [flat[off[i]:off[i + 1]] for i in range(n)]
                     continue
-                arr = h5[key][()]
+                arr = _dataset(h5, key, path)[()]
             except (OSError, KeyError) as exc:
                 raise InputError(f"{path}: dataset '{key}' is unreadable ({exc}); truncated file?") from None
             shape = OFFICIAL_KEYS.get(key, EXTRA_KEYS.get(key, (None,))[0])
@@ -331,6 +335,27 @@ def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str,
                 check_rows(key, arr, shape, n, str(path))
             out[key] = arr
     return out
+
+
+def _dataset(h5: h5py.File, key: str, path: Path) -> h5py.Dataset:
+    # A group or a scalar under an official name has no frame axis to check against.
+    obj = h5[key]
+    if not isinstance(obj, h5py.Dataset):
+        raise InputError(f"{path}: '{key}': expected a dataset, found a {type(obj).__name__.lower()}")
+    if obj.ndim == 0 or obj.dtype.kind not in "biuf":
+        raise InputError(f"{path}: dataset '{key}': expected numbers with one row per frame, "
+                         f"got shape {obj.shape} of dtype {obj.dtype}")
+    return obj
+
+
+def split_keys(path: str | Path) -> set[str]:
+    """The names a split file holds (empty for a missing or unreadable file: read_split names
+    those)."""
+    try:
+        with h5py.File(path, "r") as h5:
+            return set(h5.keys())
+    except OSError:
+        return set()
 
 
 def split_attrs(path: str | Path) -> dict[str, object]:

@@ -44,10 +44,10 @@ import numpy as np
 
 from lidarcap.atomic import atomic_path, write_bytes, write_text
 from lidarcap.errors import InputError
-from train.data import DataConfig, WindowDataset, dataset_keys, load_split
+from train.data import DataConfig, WindowDataset, load_split
 from train.metrics import M_TO_MM, mpjpe, pck
 from train.surface import point_mesh_distance
-from simulate.layout import SEQ_LEN, read_split
+from simulate.layout import SEQ_LEN, read_split, split_keys
 
 HIPS = (1, 2)          # SMPL L_Hip, R_Hip: the mid-hip root of the keypoint metrics
 NEAR_M = 0.05
@@ -194,7 +194,7 @@ def evaluate_crops(checkpoint: str | Path, data: Sequence[str | Path], out: str 
     faces = np.asarray(bm.faces)
     vertex_part = np.argmax(np.asarray(bm.data.weights), axis=1)
     kp_data = {s.path: read_split(s.path, list(KEYPOINT_KEYS))
-               if KEYPOINT_KEYS <= dataset_keys(s.path, KEYPOINT_KEYS) else None
+               if KEYPOINT_KEYS <= split_keys(s.path) else None
                for s in ds.splits}
 
     rows, per_frame, pred_j, kps, kmask, shown = [], [], [], [], [], []

@@ -44,16 +44,15 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Sequence
 
-import h5py
 import numpy as np
 import torch
 
 from lidarcap.config import ConfigError, choice, rng
 from lidarcap.errors import InputError
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from simulate.layout import NUM_POINTS, OFFICIAL_KEYS, SEQ_LEN, fix_points_num, read_split
+from simulate.layout import NUM_POINTS, SEQ_LEN, fix_points_num, read_split, split_keys
 
 # Per-frame extras the dataset uses when a split file has them.
 _EXTRAS = ("seq_id", "frame_id", "is_pad", "distance", "has_labels")
@@ -139,31 +138,10 @@ class _Split:
     centroid: np.ndarray | None  # (F, 3)
 
 
-def dataset_keys(path: str | Path, check: Iterable[str]) -> set[str]:
-    """The split file's keys, once each of `check` that it holds is known to be a numeric
-    dataset with a frame axis. `read_split` checks shapes and values, but not that an
-    entry is a dataset at all (a group has no shape)."""
-    try:
-        h5 = h5py.File(path, "r")
-    except OSError:
-        return set()   # read_split names the missing or unreadable file
-    with h5:
-        for key in check:
-            if key not in h5:
-                continue   # read_split names a missing official key
-            obj = h5[key]
-            if not isinstance(obj, h5py.Dataset):
-                raise InputError(f"{path}: '{key}': expected a dataset, found a {type(obj).__name__.lower()}")
-            if obj.ndim == 0 or obj.dtype.kind not in "biuf":
-                raise InputError(f"{path}: dataset '{key}': expected numbers with one row per frame, got "
-                                 f"shape {obj.shape} of dtype {obj.dtype}")
-        return set(h5.keys())
-
-
 def load_split(path: str | Path, need_distinct: bool) -> _Split:
     """Read and check one split file (InputError naming the file on any problem)."""
     path = Path(path)
-    present = dataset_keys(path, (*OFFICIAL_KEYS, *_EXTRAS))
+    present = split_keys(path)
     data = read_split(path)  # validates existence, HDF5, shapes and NaN/inf of the official keys
     extras = [k for k in _EXTRAS if k in present]
     data.update(read_split(path, extras))
