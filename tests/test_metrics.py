@@ -131,7 +131,8 @@ def loop_summary(pj, gj, pv, gv, frames=None):
     frames = list(range(n)) if frames is None else list(frames)
     dists = [math.dist(pj[f, j], gj[f, j]) for f in frames for j in range(pj.shape[1])]
     pa = _loop_pa_errors(pj[frames], gj[frames])
-    pve_frames = [np.mean([math.dist(pv[f, k], gv[f, k]) for k in range(pv.shape[1])]) for f in frames]
+    # Python lists: math.dist over numpy rows would spend seconds on a 13k-vertex body.
+    pve_frames = [sum(map(math.dist, pv[f].tolist(), gv[f].tolist())) / pv.shape[1] for f in frames]
     acc = []
     for f in frames:
         if 0 < f < n - 1:

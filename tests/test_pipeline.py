@@ -1,5 +1,6 @@
 """The main job on a micro version of the demo: stages run, cache, and report; studies; export."""
 
+import functools
 import json
 from pathlib import Path
 
@@ -71,10 +72,11 @@ def test_report_has_tables_figures_and_stages(micro_run):
 TABLE = (("mpjpe", 2), ("pa_mpjpe", 2), ("pck_0.5", 3), ("pck_0.3", 3), ("accel", 2), ("pve", 2))
 
 
-def saved_prediction_summary(predictions: str | Path, frames=None) -> dict:
-    """The official protocol on a predictions.npz, by the plain loops of tests/test_metrics.py:
+@functools.lru_cache(maxsize=4)
+def _posed_predictions(predictions: str) -> tuple[np.ndarray, ...]:
+    """Root-aligned joints and vertices (pred, GT) of the unpadded frames of a predictions.npz:
     float32 poses on the free body (tiny.yaml's) at β = 0 without translation, joints
-    J_regressor @ vertices, root-aligned. `frames` picks among the unpadded frames."""
+    J_regressor @ vertices, as the official protocol poses them."""
     from motions.body import load_body_model
 
     with np.load(predictions) as z:
@@ -85,11 +87,17 @@ def saved_prediction_summary(predictions: str | Path, frames=None) -> dict:
 
     def posed(pose):
         v = body.forward(pose.astype(np.float32)).vertices.astype(np.float64)
-        j = np.einsum("jv,fvc->fjc", reg, v)
+        j = reg @ v
         return j - j[:, :1], v
 
     (pj, pv), (gj, gv) = posed(pred), posed(gt)
-    return loop_summary(pj, gj, pv, gv, frames)
+    return pj, gj, pv, gv
+
+
+def saved_prediction_summary(predictions: str | Path, frames=None) -> dict:
+    """The metrics of a predictions.npz by the plain loops of tests/test_metrics.py; `frames`
+    picks among its unpadded frames."""
+    return loop_summary(*_posed_predictions(str(predictions)), frames)
 
 
 def table_row(text: str, label: str) -> dict:
