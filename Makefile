@@ -15,8 +15,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/lidarcap run --config configs/pipeline/demo.yaml
 
+# Two pytest workers with one torch/OpenMP thread each: the two cores stay busy without
+# threads waiting on each other. Whole files go to a worker (module fixtures built once);
+# tests/conftest.py puts the files with slow tests first.
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q
+	OMP_NUM_THREADS=1 $(VENV)/bin/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/body_bench.py

@@ -32,7 +32,7 @@ import numpy as np
 
 
 def _config(clip_path: Path, sequences: int, frames: int, **extra):
-    from lidarcap.config import from_dict
+    from common.config import from_dict
     from simulate.dataset import SimulateConfig
 
     data = {"seed": 0, "sensor": "ouster-os1-128", "motions": {"kinds": [], "clips": [str(clip_path)]},
@@ -150,7 +150,7 @@ def bench_plain(cfg, frames: int) -> dict:
 def _assemble_in_memory(cfg, chunks: dict, out: Path) -> None:
     """The split files the way assemble wrote them before it streamed: all at once."""
     import simulate.dataset as ds
-    from simulate import layout
+    from common import layout
 
     plans = ds.plan_sequences(cfg)
     for split in ds.SPLITS:
@@ -179,7 +179,7 @@ def _assemble_peak(way: str, traced: bool, cfg_dict: dict, chunks: dict, out: st
     import tracemalloc
 
     import simulate.dataset as ds
-    from lidarcap.config import from_dict
+    from common.config import from_dict
     from simulate import release, summary  # noqa: F401  (imported by assemble; not counted)
 
     cfg = from_dict(ds.SimulateConfig, cfg_dict)
@@ -210,7 +210,7 @@ def bench_memory(cfg, tmp: Path) -> dict:
     import h5py
 
     import simulate.dataset as ds
-    from lidarcap.config import to_dict
+    from common.config import to_dict
 
     cfg = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, keep_chunks=True))
     summary = ds.generate(cfg, tmp / "mem", progress=False)

@@ -69,7 +69,7 @@ def _clouds(seed: int = 0):
     import numpy as np
 
     from motions.body import load_body_model
-    from simulate.layout import fix_points_num
+    from common.layout import fix_points_num
 
     rng = np.random.default_rng(seed)
     body = load_body_model("free")
@@ -198,11 +198,19 @@ def main() -> None:
 
     import torch
 
+    from train.pointnet2 import fused_linear_supported
+
     load0 = os.getloadavg()[0]
     print(f"LiDARCap model, {B} x {T} frames x {N} points per call, {args.procs} process(es) x "
           f"{args.threads} thread(s), "
           f"torch {torch.__version__}, load average {load0:.2f} at start")
     for variant in args.variants:
+        if "bf16" in variant and not fused_linear_supported(torch.bfloat16):
+            # torch would emulate the bfloat16 products (a Linear was ~10x slower than float32
+            # on a Zen 1), and amp runs float32 on such a CPU anyway (train.loop.autocast).
+            print(f"\n[{variant}] skipped: oneDNN has no bfloat16 matrix product on this CPU "
+                  f"({torch.backends.cpu.get_cpu_capability()})")
+            continue
         r = _children(args, bf16="bf16" in variant, tuned="malloc" in variant)
         base = r["pointnet"]
         print(f"\n[{variant}] frames per wall second (x the PointNet baseline of this run); "

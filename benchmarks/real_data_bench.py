@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from train.datasets.boxes import in_box_mask
-from train.datasets.kitti import read_velodyne
-from train.datasets.waymo import range_image_to_points
+from realdata.boxes import in_box_mask
+from realdata.kitti import read_velodyne
+from realdata.waymo import range_image_to_points
 
 
 def _seconds(fn, min_time: float) -> float:

@@ -68,7 +68,7 @@ def walking_frames(n: int, seed: int = 0):
         faces, name = np.asarray(body.faces), "free body (CMU 02_01 walk)"
         feet = verts[..., 2].min()
     except Exception as exc:  # motions/ absent or broken: the mannequin still measures the caster
-        from simulate.mannequin import Mannequin
+        from tests.fixtures.mannequin import Mannequin
 
         print(f"# free body unavailable ({type(exc).__name__}: {exc}); using the mannequin")
         man = Mannequin()

@@ -5,7 +5,7 @@ and is compared with the plain float32 baseline measured in the same run:
 
   baseline     float32, glibc malloc defaults
   malloc       float32, no heap trimming / no mmap (train.loop.tune_glibc_malloc)
-  malloc+bf16  as malloc, with bfloat16 autocast
+  malloc+bf16  as malloc, with bfloat16 autocast (where oneDNN runs bfloat16)
 
 Inference is timed on windows of T = 16 frames × 512 points, at batch 1 (one window
 at a time, as a live 10 Hz stream would be processed) and batch 8; training on one
@@ -117,8 +117,14 @@ def main() -> None:
 
     import torch
 
-    variants = [("baseline", "cpu", False, False), ("malloc", "cpu", False, True),
-                ("malloc+bf16", "cpu", True, True)]
+    from train.pointnet2 import fused_linear_supported
+
+    variants = [("baseline", "cpu", False, False), ("malloc", "cpu", False, True)]
+    # Where oneDNN has no bfloat16 product, amp runs float32 (train.loop.autocast): the row
+    # would only repeat "malloc".
+    cpu_bf16 = fused_linear_supported(torch.bfloat16)
+    if cpu_bf16:
+        variants.append(("malloc+bf16", "cpu", True, True))
     if torch.cuda.is_available():
         variants += [("cuda fp32", "cuda", False, True), ("cuda fp16", "cuda", True, True)]
     print(f"LiDARCap paper config, T={T} x {N} points, {args.threads} CPU threads, torch {torch.__version__}"
@@ -135,6 +141,9 @@ def main() -> None:
     for name, r in rows:
         cells = [f"{r[k]:9.1f} ({r[k] / base[k]:5.2f}x)" for k in keys]
         print(f"{name:12s} " + " ".join(f"{c:>22s}" for c in cells))
+    if not cpu_bf16:
+        print("malloc+bf16  skipped: oneDNN has no bfloat16 matrix product on this CPU "
+              f"({torch.backends.cpu.get_cpu_capability()}), so amp runs float32 here")
     cpu_best = max(r["infer_b1_fps"] for name, r in rows if r["device"] == "cpu")
     verdict = "meets" if cpu_best >= GOAL_FPS else "misses"
     print(f"CPU inference, one window at a time: best {cpu_best:.1f} frames/s, {verdict} the goal of "

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.atomic import atomic_path, write_bytes
-from lidarcap.errors import InputError
+from common.atomic import atomic_path, write_bytes
+from common.errors import InputError
 
 
 def mesh_ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
@@ -70,7 +70,7 @@ def load_predictions(path: str | Path) -> np.ndarray:
 def load_frames(data: str | Path, predictions: str | Path | None, frames: slice, body) -> list[dict]:
     """Per frame: scan points (none where `points_num` is 0), ground-truth vertices and, with
     predictions, predicted vertices."""
-    from simulate.layout import NUM_POINTS, frame_points, read_split
+    from common.layout import NUM_POINTS, frame_points, read_split
 
     keys = ["pose", "shape", "trans", "point_clouds", "points_num"]
     arrays = read_split(data, keys)

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from lidarcap.atomic import write_text
-from lidarcap.config import ConfigError, load_config, rng, to_dict
+from common.atomic import write_text
+from common.config import ConfigError, load_config, rng, to_dict
 from lidarcap.runner import (Dataset, Runner, baseline_evaluation, mean_pose, points_and_distance,
                              write_json)
 
@@ -131,7 +131,7 @@ def _example_frames(ev: dict, data: Dataset, n: int, body) -> list[dict]:
     """Frames spread over distance with points, GT and predicted meshes in the sensor frame."""
     import h5py
 
-    from simulate.layout import frame_points
+    from common.layout import frame_points
 
     pred = np.load(ev["predictions"])
     keys = ("pose", "shape", "trans", "point_clouds", "points_num")

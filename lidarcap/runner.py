@@ -13,8 +13,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from lidarcap.config import to_dict
-from lidarcap.errors import InputError
+from common.config import to_dict
+from common.errors import InputError
 from lidarcap.stages import StageCache, content_hash
 
 
@@ -138,7 +138,7 @@ class Runner:
 def mean_pose(paths: tuple[str, ...], data_cfg) -> np.ndarray:
     """The chordal mean of each joint's rotation (24, 3, 3) over the real frames of the
     labelled windows of split files, in the network's view (`data_cfg.view`)."""
-    from train.data import WindowDataset
+    from train.windows import WindowDataset
 
     ds = WindowDataset(list(paths), data_cfg)
     total = np.zeros((24, 3, 3))
@@ -157,7 +157,7 @@ def baseline_evaluation(name: str, rotmats: np.ndarray, data: Dataset, body, dat
     trained model does."""
     import torch
 
-    from train.data import WindowDataset
+    from train.windows import WindowDataset
     from train.evaluate import collect_poses
     from train.metrics import evaluate_poses
 
@@ -192,6 +192,6 @@ def points_and_distance(paths: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]
 
 
 def write_json(path: Path, obj: Any) -> None:
-    from lidarcap.atomic import write_text
+    from common.atomic import write_text
 
     write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.atomic import write_bytes, write_text
-from lidarcap.errors import InputError
+from common.atomic import write_bytes, write_text
+from common.errors import InputError
 
 # Sensor height above the ground when the file does not record it (m).
 DEFAULT_HEIGHTS = {"velodyne-hdl-64e": 1.73, "waymo-top": 2.18}
@@ -49,7 +49,7 @@ def real_counts(path: str | Path) -> dict[str, np.ndarray | float | None]:
     """distance (N,), count (N,) of the real frames of a prepared file, and its sensor height."""
     import h5py
 
-    from simulate.layout import read_split
+    from common.layout import read_split
 
     path = Path(path)
     d = read_split(path, ["points_num"])

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from lidarcap.atomic import write_text
-from lidarcap.config import ConfigError, load_config, rng
+from common.atomic import write_text
+from common.config import ConfigError, load_config, rng
 from lidarcap.pipeline import DomainConfig, _domain
 from lidarcap.runner import Runner, points_and_distance, write_json
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions.bvh import FRAME_RATE_RANGE_HZ, Z_UP_TO_Y_UP
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions.smpl_file import SMPL_JOINT_NAMES, SMPL_PARENTS, SMPLData, write_smpl_npz
 
 DEFAULT_OUT = Path(__file__).parent / "assets" / "free_body.npz"

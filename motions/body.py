@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions import lbs
 from motions.smpl_file import NUM_JOINTS, SMPL_JOINT_NAMES, SMPLData, read_smpl_file
 

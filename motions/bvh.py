@@ -47,8 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.config import ConfigError, choice, load_config, rng
-from lidarcap.errors import InputError
+from common.config import ConfigError, choice, load_config, rng
+from common.errors import InputError
 from motions.ik import frame_from, minimal_rotation
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from motions.smpl_file import SMPL_JOINT_NAMES, SMPL_PARENTS

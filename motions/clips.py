@@ -18,8 +18,8 @@ from typing import Iterator
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 
-from lidarcap.atomic import atomic_path
-from lidarcap.errors import InputError
+from common.atomic import atomic_path
+from common.errors import InputError
 from motions.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle,
                                quaternion_slerp, quaternion_to_axis_angle, rotation_about)
 

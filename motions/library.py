@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions.clips import MotionClip
 from motions.kinds import GENERATORS, LOCOMOTION, Ctx
 from motions.rig import Rig

@@ -44,7 +44,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions.clips import MotionClip
 from motions.rotations import axis_angle_to_matrix, matrix_to_quaternion
 from motions.smpl_file import NUM_JOINTS, SMPL_JOINT_NAMES

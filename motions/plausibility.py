@@ -18,7 +18,7 @@ from dataclasses import field
 
 import numpy as np
 
-from lidarcap.config import rng, to_dict
+from common.config import rng, to_dict
 from motions.clips import posed_vertices
 from motions.mjcf import Humanoid, as_clip, build_humanoid, clip_qpos, contact_pairs, joint_limit
 from motions.rotations import axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle

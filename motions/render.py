@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from lidarcap.atomic import atomic_path  # noqa: E402
+from common.atomic import atomic_path  # noqa: E402
 
 # (screen right, screen up) in SMPL's frame: Y up, body facing +Z, +X = subject's left.
 SMPL_VIEWS = {

@@ -17,8 +17,8 @@ from typing import Callable, NoReturn
 
 import numpy as np
 
-from lidarcap.atomic import atomic_path
-from lidarcap.errors import InputError
+from common.atomic import atomic_path
+from common.errors import InputError
 
 SMPL_JOINT_NAMES = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
@@ -260,7 +260,9 @@ def read_smpl_file(path: str | Path) -> SMPLData:
                     parents=parents, faces=f.astype(np.int64), source=str(path))
 
 
-_ROW_SUM_TOL = 1e-3  # float32 files sum to one within ~1e-6
+# float32 files sum to one within ~1e-6; the skinning tests use rows 0.1 % off on purpose (the
+# skinner must not assume normalised rows), so the bound only refuses what is plainly not weights.
+_ROW_SUM_TOL = 1e-2
 
 
 def _check_convex_rows(a: np.ndarray, key: str, row: str, fail: Callable[[str, str], NoReturn]) -> None:

@@ -1,5 +1,5 @@
 """The LiDAR simulator. Heavy parts (the ray caster) are imported lazily, so that
-`simulate.layout`, the dataset contract, can be used on a machine without Embree."""
+`common.layout`, the dataset contract, can be used on a machine without Embree."""
 
 from __future__ import annotations
 

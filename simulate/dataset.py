@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from lidarcap.atomic import LOCK_NAME, atomic_path, locked, staged, sweep_temporaries, write_text
-from lidarcap.config import ConfigError, choice, from_dict, load_config, rng, to_dict
-from lidarcap.errors import InputError
-from simulate import layout
+from common.atomic import LOCK_NAME, atomic_path, locked, staged, sweep_temporaries, write_text
+from common.config import ConfigError, choice, from_dict, load_config, rng, to_dict
+from common.errors import InputError
+from common import layout
 from simulate.frames import full_joints, sample_clip, transform_smpl
 from simulate.scene import (SceneConfig, StaticMesh, draw_mount, ground_mesh, load_occluders, place_other,
                             place_subject, to_sensor)

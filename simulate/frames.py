@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions import lbs
 from motions.mjcf import WORLD_FROM_SMPL
 from motions.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle,

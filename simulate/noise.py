@@ -24,7 +24,7 @@ from dataclasses import field
 
 import numpy as np
 
-from lidarcap.config import ConfigError, rng
+from common.config import ConfigError, rng
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.atomic import write_bytes, write_text
-from simulate.layout import check_sequence_name
+from common.atomic import write_bytes, write_text
+from common.layout import check_sequence_name
 
 
 def ply_bytes(points: np.ndarray, binary: bool = True) -> bytes:

@@ -17,8 +17,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from lidarcap.config import from_dict
-from lidarcap.errors import InputError
+from common.config import from_dict
+from common.errors import InputError
 from simulate import noise as nz
 from simulate.embree import INVALID_ID, Scene
 from simulate.raycast import Keyframes, Rays, cast_rolling, culled_rays, frame_rays

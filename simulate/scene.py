@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.config import ConfigError, choice, rng
-from lidarcap.errors import InputError
+from common.config import ConfigError, choice, rng
+from common.errors import InputError
 from motions.rotations import rotation_about
 from simulate.frames import YUP_TO_ZUP, facing_yaw
 

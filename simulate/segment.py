@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lidarcap.config import choice, rng
+from common.config import choice, rng
 
 
 @dataclass

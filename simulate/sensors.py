@@ -45,9 +45,9 @@ from typing import Any, Literal, Optional
 import numpy as np
 import yaml
 
-from lidarcap.atomic import write_text
-from lidarcap.config import ConfigError, from_dict, load_yaml, rng, to_dict
-from lidarcap.errors import InputError
+from common.atomic import write_text
+from common.config import ConfigError, from_dict, load_yaml, rng, to_dict
+from common.errors import InputError
 from simulate.noise import IntensityConfig, NoiseConfig
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "configs" / "sensors"

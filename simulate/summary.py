@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarcap.atomic import atomic_path
+from common.atomic import atomic_path
 
 
 def points_by_distance(counts: np.ndarray, distance: np.ndarray, edges: list[float]) -> list[dict]:

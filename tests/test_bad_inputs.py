@@ -17,18 +17,18 @@ import scipy.sparse
 import yaml
 
 from lidarcap.cli import main
-from lidarcap.errors import InputError
+from common.errors import InputError
 from motions.amass import read_amass
 from motions.bvh import read_bvh
 from simulate.sensors import OUSTER_MODES, load_sensor
-from tests.smpl_fixtures import stick_model, write_official_pkl
-from tests.test_amass import T as AMASS_FRAMES
-from tests.test_amass import write_smplh
-from tests.test_bvh import TINY
-from tests.test_kitti import CENTER, SIZE, YAW, label_fields, object_tree, scene
-from tests.test_sensors import _legacy_meta
-from train.datasets.boxes import check_box
-from train.datasets.lidarhuman26m import _read_ids, read_ply_points
+from tests.fixtures.smpl_files import stick_model, write_official_pkl
+from tests.motions.test_amass import T as AMASS_FRAMES
+from tests.motions.test_amass import write_smplh
+from tests.motions.test_bvh import TINY
+from tests.realdata.test_kitti import CENTER, SIZE, YAW, label_fields, object_tree, scene
+from tests.simulate.test_sensors import _legacy_meta
+from realdata.boxes import check_box
+from realdata.lidarhuman26m import _read_ids, read_ply_points
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -305,8 +305,8 @@ def test_box_bounds():
 def test_huge_waymo_pedestrian_box_is_refused(tmp_path):
     import pyarrow.parquet as pq
 
-    from tests.test_waymo import SEG, segment
-    from train.datasets.waymo import WaymoV2
+    from tests.realdata.test_waymo import SEG, segment
+    from realdata.waymo import WaymoV2
 
     root, _ = segment(tmp_path)
     path = root / "training" / "lidar_box" / f"{SEG}.parquet"
@@ -463,7 +463,7 @@ def test_bad_config_files(tmp_path, capsys, text, sets, expected):
 
 
 def test_yaml_merge_keys_may_still_override():
-    from lidarcap.config import parse_yaml
+    from common.config import parse_yaml
     assert parse_yaml("base: &b {x: 1, y: 2}\nuse:\n  <<: *b\n  y: 3\n")["use"] == {"x": 1, "y": 3}
 
 

@@ -7,11 +7,11 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from lidarcap.config import ConfigError, from_dict, to_dict
-from lidarcap.errors import InputError
-from tests.model_fixtures import human_like_clouds, one_torch_thread  # noqa: F401
+from common.config import ConfigError, from_dict, to_dict
+from common.errors import InputError
+from tests.fixtures.models import human_like_clouds, one_torch_thread  # noqa: F401
 from motions.body import load_body_model
-from tests.smpl_fixtures import stick_model
+from tests.fixtures.smpl_files import stick_model
 from train.losses import LossConfig, lidarcap_loss
 from train.model import LiDARCap, LiDARCapConfig
 from train.rotations import rotmats_to_pose

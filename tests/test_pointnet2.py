@@ -5,7 +5,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from tests.model_fixtures import human_like_clouds, one_torch_thread  # noqa: F401
+from tests.fixtures.models import human_like_clouds, one_torch_thread  # noqa: F401
 from train import pointnet2 as pn2
 from train.pointnet2 import (PointNet2Encoder, PointNetEncoder, SetAbstraction, ball_query,
                              farthest_point_sample, gather_points, group)

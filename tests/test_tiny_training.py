@@ -19,11 +19,11 @@ import torch
 from lidarcap.runner import Dataset, baseline_evaluation, mean_pose
 from motions.body import load_body_model
 from motions.library import list_kinds
-from tests.train_fixtures import write_synthetic_split
+from tests.fixtures.training import write_synthetic_split
 from train import loop
 from train.body_layer import SkeletonJoints
 from train.config import load_train_config
-from train.data import WindowDataset
+from train.windows import WindowDataset
 from train.evaluate import evaluate_checkpoint
 from train.losses import lidarcap_loss
 

@@ -12,8 +12,8 @@ import dataclasses
 from dataclasses import field
 from pathlib import Path
 
-from lidarcap.config import ConfigError, choice, load_config, rng
-from train.data import DataConfig
+from common.config import ConfigError, choice, load_config, rng
+from train.windows import DataConfig
 from train.losses import LossConfig
 from train.model import LiDARCapConfig
 

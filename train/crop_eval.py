@@ -22,7 +22,7 @@ Scores, over the real (not end-padding) frames:
   that hold at least one point within `near_m`. A single sensor sees one side of a
   person, so full coverage is not expected: compare checkpoints, not the absolute.
 - crops with Waymo keypoints (`keypoints`, `keypoints_mask`, SMPL slots per
-  `train.datasets.waymo.WAYMO_TO_SMPL`): MPJPE and PCK@0.3/0.5 over the mapped
+  `realdata.waymo.WAYMO_TO_SMPL`): MPJPE and PCK@0.3/0.5 over the mapped
   (frame, joint) pairs, both skeletons aligned on the mid-hip (mean of SMPL
   joints 1 and 2; Waymo's hips sit on those slots), frames with both hips only.
 
@@ -42,12 +42,12 @@ from typing import Sequence
 
 import numpy as np
 
-from lidarcap.atomic import atomic_path, write_bytes, write_text
-from lidarcap.errors import InputError
-from train.data import DataConfig, WindowDataset, load_split
+from common.atomic import atomic_path, write_bytes, write_text
+from common.errors import InputError
+from train.windows import DataConfig, WindowDataset, load_split
 from train.metrics import M_TO_MM, mpjpe, pck
 from train.surface import point_mesh_distance
-from simulate.layout import SEQ_LEN, read_split, split_keys
+from common.layout import SEQ_LEN, read_split, split_keys
 
 HIPS = (1, 2)          # SMPL L_Hip, R_Hip: the mid-hip root of the keypoint metrics
 NEAR_M = 0.05

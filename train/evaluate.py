@@ -22,8 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
-from lidarcap.atomic import atomic_path, write_bytes, write_text
-from lidarcap.config import to_dict
+from common.atomic import atomic_path, write_bytes, write_text
+from common.config import to_dict
 
 # Paper Table 1 column order and headers.
 TABLE_COLUMNS = (("mpjpe", "MPJPE (mm)"), ("pa_mpjpe", "PA-MPJPE (mm)"), ("pck_0.5", "PCK@0.5"),
@@ -117,7 +117,7 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out:
     """`joints`: 'regressed' (J_regressor @ posed vertices, the official protocol) or
     'skeleton' (the body's posed skeleton joints, as this project's simulator labels)."""
     from motions.body import load_body_model
-    from train.data import WindowDataset
+    from train.windows import WindowDataset
     from train.loop import model_from_checkpoint, resolve_device
     from train.metrics import evaluate_poses
 

@@ -36,11 +36,11 @@ import torch
 import yaml
 from torch import nn
 
-from lidarcap.atomic import atomic_path, write_text
-from lidarcap.config import from_dict, to_dict
-from lidarcap.errors import InputError
+from common.atomic import atomic_path, write_text
+from common.config import from_dict, to_dict
+from common.errors import InputError
 from train.config import RESUMABLE_CHANGES, TrainConfig
-from train.data import WindowDataset
+from train.windows import WindowDataset
 from train.pointnet2 import fused_linear_supported
 
 CHECKPOINT_FORMAT = "lidarcap-synth/train-checkpoint"

@@ -15,8 +15,8 @@ from dataclasses import field
 import torch
 import torch.nn.functional as F
 
-from lidarcap.config import rng
-from lidarcap.errors import InputError
+from common.config import rng
+from common.errors import InputError
 from train.rotations import pose_to_rotmats
 
 

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from lidarcap.errors import InputError
+from common.errors import InputError
 
 TORSO_LENGTH = 0.5127067   # m, `torsal_length` of the official metric.py
 M_TO_MM = 1000.0

@@ -27,8 +27,8 @@ from dataclasses import field
 import torch
 from torch import nn
 
-from lidarcap.config import ConfigError, choice, rng
-from lidarcap.errors import InputError
+from common.config import ConfigError, choice, rng
+from common.errors import InputError
 from train.pointnet2 import PointNet2Encoder, PointNetEncoder
 from train.rotations import rot6d_to_matrix
 from train.stgcn import STGCN

@@ -1,0 +1,162 @@
+"""`lidarcap data prepare <source>`: real data → the project's HDF5 layout."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _optional_float(text: str) -> float | None:
+    if text.lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'none', got {text!r}") from None
+
+
+def _add_common(p: argparse.ArgumentParser, default_split: str | None, split_help: str) -> None:
+    p.add_argument("--root", required=True, help="dataset root folder (lidarhuman26m: also an official .hdf5 file)")
+    p.add_argument("--out", required=True, help="output folder for <name>.hdf5 and <name>.json")
+    p.add_argument("--split", default=default_split, help=split_help)
+    p.add_argument("--name", default=None, help="output file stem (default <source>_<split>)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the 512-point resampling (default 0)")
+    p.add_argument("--min-length", type=int, default=1,
+                   help="drop sequences shorter than this many frames (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_crop(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("crops")
+    g.add_argument("--frame", choices=("box", "sensor"), default="box",
+                   help="box: points minus the box centre; sensor: as the sensor saw them (default box)")
+    g.add_argument("--margin", type=float, default=0.1,
+                   help="enlarge boxes by this much on every side but the bottom, m (default 0.1)")
+    g.add_argument("--ground-eps", type=_optional_float, default=0.05,
+                   help="drop points below box bottom + this, m; 'none' keeps them (default 0.05)")
+    g.add_argument("--min-points", type=int, default=1,
+                   help="drop crops with fewer points (default 1: only empty boxes)")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    data = subparsers.add_parser("data", help="real-data conversion",
+                                 description="Real LiDAR person data in the project's HDF5 layout.")
+    verbs = data.add_subparsers(dest="data_verb", metavar="VERB")
+    verbs.required = True
+    prep = verbs.add_parser("prepare", help="convert a source into the HDF5 layout",
+                            description="Convert LiDARHuman26M, KITTI or Waymo v2 into the project's "
+                                        "HDF5 layout, with a JSON summary of skipped items.")
+    sources = prep.add_subparsers(dest="source", metavar="SOURCE")
+    sources.required = True
+
+    p = sources.add_parser("lidarhuman26m", help="LiDARHuman26M release tree or official HDF5",
+                           description="ROOT: the release folder (labels/3d/segment, labels/3d/pose, "
+                                       "train.txt/test.txt) or an official-layout .hdf5 file.")
+    _add_common(p, None, "train, test or all (default: train and test, one file each)")
+    p.add_argument("--sequences", type=int, nargs="+", default=(), help="only these sequence ids")
+    p.add_argument("--body", default="free",
+                   help="body model for full_joints: 'free' or an SMPL .pkl/.npz (default free)")
+
+    for name, folder in (("kitti", "label_2"), ("kitti-tracking", "label_02")):
+        p = sources.add_parser(name, help=f"KITTI {'tracking' if 'tracking' in name else 'object'} data",
+                               description=f"ROOT holds velodyne/, {folder}/ and calib/ "
+                                           "(directly or under ROOT/SPLIT).")
+        _add_common(p, "training", "sub-folder of ROOT (default training)")
+        _add_crop(p)
+        p.add_argument("--classes", nargs="+", default=["Pedestrian"],
+                       help="label types to crop (default Pedestrian)")
+        p.add_argument("--difficulty", choices=("all", "easy", "moderate", "hard"), default="all",
+                       help="keep objects of this KITTI level or easier (default all)")
+        p.add_argument("--max-occlusion", type=int, choices=(0, 1, 2, 3), default=3,
+                       help="keep objects up to this occlusion state (default 3)")
+        if name == "kitti-tracking":
+            p.add_argument("--sequences", nargs="+", default=(), help="only these sequence ids")
+
+    p = sources.add_parser("waymo", help="Waymo Open Dataset v2 parquet",
+                           description="ROOT holds the component folders lidar/, lidar_calibration/, "
+                                       "lidar_box/ (+ lidar_hkp/, lidar_pose/, vehicle_pose/), "
+                                       "directly or under ROOT/SPLIT.")
+    _add_common(p, "training", "sub-folder of ROOT (default training)")
+    _add_crop(p)
+    p.add_argument("--lasers", nargs="+", default=["TOP", "FRONT", "SIDE_LEFT", "SIDE_RIGHT", "REAR"],
+                   help="lasers whose points are used (default all five)")
+    p.add_argument("--returns", type=int, nargs="+", default=[1, 2], help="returns used (default 1 2)")
+    p.add_argument("--no-pose-compensation", action="store_true",
+                   help="ignore lidar_pose (TOP rolling-shutter compensation)")
+    p.add_argument("--max-difficulty", type=int, choices=(1, 2), default=2,
+                   help="keep boxes up to this detection difficulty level (default 2)")
+    p.add_argument("--segments", nargs="+", default=(), help="only these segment names")
+    for p in sources.choices.values():
+        p.set_defaults(func=_prepare)
+
+    ev = verbs.add_parser("evaluate", help="run a checkpoint over prepared crops and score it",
+                          description="Label-free point-to-surface scores and coverage for every crop, "
+                                      "MPJPE/PCK on mapped Waymo keypoints where present, and overlays. "
+                                      "Writes metrics.json, metrics.md, overlays.png and per_frame.npz "
+                                      "to --out (see train/crop_eval.py for the protocol).")
+    ev.add_argument("--checkpoint", required=True, type=Path)
+    ev.add_argument("--data", required=True, nargs="+", type=Path, help="prepared crop file(s) (.hdf5)")
+    ev.add_argument("--out", required=True, type=Path, help="output directory")
+    ev.add_argument("--body", default=None,
+                    help="body model: 'free' or an SMPL .pkl/.npz (default: the checkpoint's)")
+    ev.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    ev.add_argument("--batch-size", type=int, default=16, help="windows per forward pass")
+    ev.add_argument("--near", type=float, default=0.05,
+                    help="a point within this distance of the surface counts as covered, m (default 0.05)")
+    ev.add_argument("--overlays", type=int, default=6, help="frames drawn in overlays.png (default 6)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=_evaluate)
+
+
+def _reader_kwargs(args: argparse.Namespace) -> dict:
+    from common.config import from_dict
+    from realdata.boxes import CropOptions
+
+    if args.source == "lidarhuman26m":
+        return {"sequences": tuple(args.sequences), "min_length": args.min_length}
+    crop = from_dict(CropOptions, {"frame": args.frame, "margin": args.margin,
+                                   "ground_eps": args.ground_eps, "min_points": args.min_points,
+                                   "min_length": args.min_length}, source="command line")
+    if args.source == "waymo":
+        return {"crop": crop, "lasers": tuple(args.lasers), "returns": tuple(args.returns),
+                "pose_compensation": not args.no_pose_compensation,
+                "max_difficulty": args.max_difficulty, "segments": tuple(args.segments)}
+    from realdata.kitti import KittiFilters
+
+    kw = {"crop": crop, "filters": KittiFilters(tuple(args.classes), args.difficulty, args.max_occlusion)}
+    if args.source == "kitti-tracking":
+        kw["sequences"] = tuple(args.sequences)
+    return kw
+
+
+def _prepare(args: argparse.Namespace) -> int:
+    from common.errors import InputError
+    from realdata.prepare import prepare
+
+    splits = [args.split] if args.split else ["train", "test"]
+    root = Path(args.root)
+    if args.source == "lidarhuman26m" and root.is_file() and not args.split:
+        # An official HDF5 file is one split; name the output after it.
+        splits = [next((s for s in ("train", "test") if s in root.stem), "all")]
+    if args.name and len(splits) > 1:
+        raise InputError("--name names one output file; give --split as well")
+    for split in splits:
+        res = prepare(args.source, args.root, args.out, split, _reader_kwargs(args), seed=args.seed,
+                      body=getattr(args, "body", "free"), name=args.name, progress=not args.quiet)
+        print(f"{res.path}: {res.frames} frames (with padding); index {res.index_path}")
+        print(res.summary.format())
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from common.errors import InputError
+    from train.crop_eval import evaluate_crops
+
+    if not args.near > 0 or args.overlays < 1 or args.batch_size < 1:
+        raise InputError("--near must be > 0, --overlays and --batch-size at least 1")
+    report = evaluate_crops(args.checkpoint, args.data, args.out, body=args.body, device=args.device,
+                            batch_size=args.batch_size, near_m=args.near, overlays=args.overlays,
+                            progress=not args.quiet)
+    print(report.table)
+    print(f"wrote {', '.join(str(p) for p in report.files)}")
+    return 0

@@ -1,0 +1,67 @@
+"""`lidarcap simulate ...`: generate a synthetic LiDARCap dataset, or merge shards of one."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common.config import parse_overrides
+
+
+def _print_summary(summary: dict) -> None:
+    for split, s in summary.get("splits", {}).items():
+        mean = s.get("points_mean")
+        points = f", {mean:.1f} points per frame (median {s['points_median']:.0f})" if mean is not None else ""
+        print(f"{split}: {s['sequences']} sequences, {s['frames']} frames{points}, "
+              f"{s['empty_frames_seen']} empty frames seen")
+        for row in s["by_distance"]:
+            if row["frames"]:
+                lo, hi = row["distance_m"]
+                print(f"  {lo:4.0f}-{hi:<4.0f} m  {row['frames']:7d} frames  {row['mean']:7.1f} points")
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from common.errors import InputError
+    from simulate.dataset import generate, load_simulate_config
+
+    if args.config is None or args.out is None:
+        raise InputError("simulate: --config and --out are required (or use `lidarcap simulate merge`)")
+    if args.workers < 1:
+        raise InputError(f"--workers: expected a positive number, got {args.workers}")
+    cfg = load_simulate_config(args.config, parse_overrides(args.set))
+    result = generate(cfg, args.out, resume=args.resume, shard=args.shard, workers=args.workers)
+    # A finished run without summary.json gives {}: nothing to print.
+    if "shard" in result:
+        print(f"shard {result['shard'][0]}/{result['shard'][1]} done: {len(result['sequences'])} sequences "
+              f"in {args.out}; join the shards with `lidarcap simulate merge`", file=sys.stderr)
+    else:
+        _print_summary(result)
+    return 0
+
+
+def _merge(args: argparse.Namespace) -> int:
+    from simulate.dataset import merge
+
+    _print_summary(merge(args.shards, args.out))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate a LiDARCap-format dataset (HDF5 + release layout)",
+                       description="Scan moving bodies with a simulated LiDAR and write the official "
+                                   "LiDARCap HDF5 files, the LiDARHuman26M release layout and a summary.")
+    p.add_argument("--config", help="simulation YAML (e.g. configs/simulate/quick.yaml)")
+    p.add_argument("--out", help="output directory (empty, or a started run with --resume)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.add_argument("--shard", metavar="i/N", help="only sequences with index %% N == i (0 <= i < N)")
+    p.add_argument("--workers", type=int, default=1, help="processes to use (default 1)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (dotted, value as YAML); repeatable")
+    p.set_defaults(func=_simulate)
+    verbs = p.add_subparsers(dest="simulate_verb", metavar="VERB")
+    m = verbs.add_parser("merge", help="join finished shards into the dataset one run would give",
+                         description="Join the shards 0/N..N-1/N of one simulation into one dataset.")
+    m.add_argument("shards", nargs="+", metavar="SHARD_DIR", help="the --out directories of the shards")
+    m.add_argument("--out", required=True, help="output directory (empty or new)")
+    m.set_defaults(func=_merge)
+

@@ -1,0 +1,47 @@
+"""Batched fixed-shape skinning against the plain SMPL equations."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from motions.body import load_body_model
+from simulate.skinning import FixedShapeSkinner
+from tests.fixtures.smpl_files import reference_lbs, stick_model, write_official_pkl
+
+
+def _body(tmp_path, correctives: bool, weight_error: float = 0.0):
+    arrays = stick_model(seed=2, pose_correctives=correctives)
+    arrays["weights"] = arrays["weights"] * (1.0 + weight_error)   # rows no longer sum to one
+    path = tmp_path / f"stick_{correctives}_{weight_error}.pkl"
+    write_official_pkl(path, arrays)
+    return load_body_model(path), arrays
+
+
+@pytest.mark.parametrize("correctives,weight_error", [(False, 0.0), (False, 1e-3), (True, 0.0)])
+def test_vertices_match_the_plain_equations(tmp_path, correctives, weight_error):
+    body, arrays = _body(tmp_path, correctives, weight_error)
+    gen = np.random.default_rng(0)
+    pose = gen.normal(0, 0.5, (3, 72))
+    betas = gen.normal(0, 1, 10)
+    trans = gen.normal(0, 5, (3, 3))
+    R = Rotation.random(random_state=3).as_matrix()
+    t = np.array([14.0, -2.0, -5.0])
+    sk = FixedShapeSkinner(body, betas, dtype=np.float64)
+    assert sk.exact == correctives
+    v = sk.vertices(pose, trans, R, t)
+    assert v.shape == (body.num_vertices, 3, 3)
+    for k in range(3):
+        ref, _ = reference_lbs(arrays, pose[k], betas)
+        np.testing.assert_allclose(v[:, k], (ref + trans[k]) @ R.T + t, atol=1e-9)
+    axis = np.array([0.2, -0.3, 0.9]) / np.linalg.norm([0.2, -0.3, 0.9])
+    np.testing.assert_allclose(sk.heights(pose, trans, axis, R, t), v @ axis, atol=1e-9)
+
+
+def test_float32_is_close(tmp_path):
+    body, arrays = _body(tmp_path, False)
+    pose = np.random.default_rng(1).normal(0, 0.5, (2, 72))
+    trans = np.array([[20.0, 3.0, -4.0], [21.0, 3.0, -4.0]])
+    v = FixedShapeSkinner(body).vertices(pose, trans)
+    assert v.dtype == np.float32
+    ref, _ = reference_lbs(arrays, pose[1], np.zeros(10))
+    np.testing.assert_allclose(v[:, 1], ref + trans[1], atol=2e-5)
