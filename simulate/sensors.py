@@ -219,19 +219,36 @@ def available_presets() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 
-def load_sensor(source: str | Path, overrides: dict[str, Any] | None = None) -> Sensor:
-    """A sensor from a preset name, an Ouster metadata JSON, a Velodyne calibration
-    YAML or our own sensor YAML. `overrides` are dotted keys set on top
-    (e.g. {"noise.range_sigma_m": 0.01})."""
+def sensor_path(source: str | Path) -> Path:
+    """The file a sensor source names: the path itself, or, for a bare name with no
+    such file, the preset of that name."""
     path = Path(source)
     if not path.suffix and not path.exists():
         preset = PRESET_DIR / f"{source}.yaml"
         if not preset.is_file():
             raise InputError(f"unknown sensor '{source}': expected a preset name "
                              f"({', '.join(available_presets())}) or a path to a sensor file")
-        path = preset
+        return preset
     if not path.is_file():
         raise InputError(f"{path}: sensor file not found")
+    return path
+
+
+def sensor_input_files(source: str | Path, overrides: dict[str, Any] | None = None) -> list[Path]:
+    """Every file `load_sensor(source, overrides)` reads: the sensor file and, for a
+    pattern sensor, the pattern `.npy` it names (what a digest of the inputs must cover)."""
+    sensor = load_sensor(source, overrides)
+    files = [sensor_path(source)]
+    if sensor.pattern is not None:
+        files.append(Path(sensor.pattern.file))
+    return files
+
+
+def load_sensor(source: str | Path, overrides: dict[str, Any] | None = None) -> Sensor:
+    """A sensor from a preset name, an Ouster metadata JSON, a Velodyne calibration
+    YAML or our own sensor YAML. `overrides` are dotted keys set on top
+    (e.g. {"noise.range_sigma_m": 0.01})."""
+    path = sensor_path(source)
     if path.suffix.lower() == ".json":
         data = ouster_sensor_dict(_read_json(path), path)
     elif path.suffix.lower() in (".yaml", ".yml"):

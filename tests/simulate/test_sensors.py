@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from common.errors import InputError
 from simulate.raycast import frame_rays
-from simulate.sensors import available_presets, load_sensor, save_sensor
+from simulate.sensors import PRESET_DIR, available_presets, load_sensor, save_sensor, sensor_input_files, sensor_path
 
 # reference/sensors.md 2.4, OS-1-64 fw 2.1.2.
 OS1_64_ALT = [16.729, 16.118, 15.543, 14.995, 14.526, 13.937, 13.381, 12.837, 12.378, 11.801, 11.251, 10.704,
@@ -236,7 +237,6 @@ def test_ouster_layouts_agree(tmp_path):
 
 
 def test_ouster_reference_files_if_present():
-    from pathlib import Path
     ref = Path(__file__).resolve().parents[3] / "shared" / "reference" / "sensors" / "ouster"
     if not ref.is_dir():
         pytest.skip("reference files not present")
@@ -360,6 +360,22 @@ def test_save_load_round_trip_and_overrides(tmp_path):
     assert u.noise.range_sigma_m == 0.05 and u.rate_hz == 5.0 and u.noise.divergence_rad == s.noise.divergence_rad
     with pytest.raises(InputError, match="noise.range_sigma_m"):
         load_sensor("velodyne-hdl-64e", {"noise.range_sigma_m": -1.0})
+
+
+def test_sensor_input_files_name_the_pattern_load_sensor_reads(tmp_path, monkeypatch):
+    assert sensor_path("livox-avia") == PRESET_DIR / "livox-avia.yaml"
+    assert sensor_input_files("livox-avia") == [PRESET_DIR / "livox-avia.yaml",
+                                               PRESET_DIR / "livox" / "avia_first240000.npy"]
+    assert sensor_input_files("velodyne-vlp-16") == [PRESET_DIR / "velodyne-vlp-16.yaml"]
+    # A relative pattern path is relative to the sensor YAML, not to the working directory.
+    (tmp_path / "unit").mkdir()
+    (tmp_path / "unit" / "mine.yaml").write_text((PRESET_DIR / "livox-avia.yaml").read_text())
+    monkeypatch.chdir(tmp_path)
+    files = sensor_input_files("unit/mine.yaml")
+    assert files == [Path("unit/mine.yaml"), Path("unit/livox/avia_first240000.npy")]
+    assert Path(load_sensor("unit/mine.yaml").pattern.file) == files[1]
+    with pytest.raises(InputError, match="unknown sensor 'nope'"):
+        sensor_input_files("nope")
 
 
 def test_velodyne_rate_sets_columns(tmp_path):
