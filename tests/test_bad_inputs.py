@@ -20,7 +20,8 @@ from lidarcap.cli import main
 from common.errors import InputError
 from motions.amass import read_amass
 from motions.bvh import read_bvh
-from simulate.sensors import OUSTER_MODES, load_sensor
+from simulate.ouster_metadata import OUSTER_MODES
+from simulate.sensors import load_sensor
 from tests.fixtures.smpl_files import stick_model, write_official_pkl
 from tests.motions.test_amass import T as AMASS_FRAMES
 from tests.motions.test_amass import write_smplh

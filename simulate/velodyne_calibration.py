@@ -1,0 +1,131 @@
+"""Velodyne calibration YAML (the ros-drivers/velodyne format) -> our sensor dict.
+
+Velodyne's conventions (reference/sensors.md 2.1-1.3) in the terms of simulate.sensors:
+the driver's rotation angle is phi = block azimuth - rot_correction and ROS
+x = y_vel, y = -x_vel, so alpha = -phi and azimuth_offset_deg = rot_correction;
+the vert/horiz offset corrections give the beam origin; each laser's firing delay
+turns the head a little further (time_offset_s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from common.errors import InputError
+from simulate.vendor_numbers import is_number
+
+
+@dataclasses.dataclass(frozen=True)
+class _VelodyneTiming:
+    model: str
+    cycle_s: float          # one firing sequence (one column)
+    step_s: float           # delay between consecutive firing groups
+    group: int              # lasers fired together
+    max_range_m: float
+    min_range_m: float
+
+    def offsets(self, n: int) -> list[float]:
+        if self.model == "VLS-128":
+            # rawdata.cc: firing_order = laser / 8, plus one maintenance slot after the first 64.
+            return [round(self.step_s * (i // 8 + i // 64), 12) for i in range(n)]
+        return [round(self.step_s * (i // self.group), 12) for i in range(n)]
+
+
+# reference/sensors.md 1.3 (ros-drivers/velodyne rawdata.cc/rawdata.h). The HDL-64E has no
+# published timing table: its 48 us cycle is 1 / 20833 Hz per channel (HELIOS++), matching
+# BlenSor's 0.1728 deg per cycle at 10 Hz; its lasers are treated as firing together [unverified].
+_VELODYNE = {
+    "VLP-16": _VelodyneTiming("VLP-16", 55.296e-6, 2.304e-6, 1, 100.0, 0.09144),
+    "VLP-32C": _VelodyneTiming("VLP-32C", 55.296e-6, 2.304e-6, 2, 200.0, 0.4),
+    "HDL-32E": _VelodyneTiming("HDL-32E", 46.080e-6, 1.152e-6, 2, 100.0, 0.4),
+    "VLS-128": _VelodyneTiming("VLS-128", 53.3e-6, 2.665e-6, 8, 245.0, 0.4),
+    "HDL-64E": _VelodyneTiming("HDL-64E", 48.0e-6, 0.0, 64, 120.0, 0.9144),
+}
+
+
+def _velodyne_model(num: int, resolution: float, path: Path) -> _VelodyneTiming:
+    if num == 16:
+        return _VELODYNE["VLP-16"]
+    if num == 32:
+        return _VELODYNE["VLP-32C" if resolution >= 0.004 else "HDL-32E"]
+    if num == 64:
+        return _VELODYNE["HDL-64E"]
+    if num == 128:
+        return _VELODYNE["VLS-128"]
+    raise InputError(f"{path}: {num} lasers; expected a Velodyne with 16, 32, 64 or 128 lasers")
+
+
+_MAX_VELODYNE_OFFSET_M = 1.0
+
+
+def velodyne_sensor_dict(cal: dict, path: Path, rate_hz: float = 10.0) -> dict:
+    """Our sensor dict from a ros-drivers/velodyne calibration YAML.
+
+    The model (and its firing timing) is inferred from the laser count; 32 lasers
+    with a 4 mm distance resolution are a VLP-32C, otherwise an HDL-32E.
+    """
+    lasers = cal.get("lasers")
+    if not isinstance(lasers, list) or not lasers:
+        raise InputError(f"{path}: lasers: expected a non-empty list of laser entries")
+    num = cal.get("num_lasers", len(lasers))
+    if not isinstance(num, int) or isinstance(num, bool):
+        raise InputError(f"{path}: num_lasers: expected an integer, got {num!r}")
+    if num != len(lasers):
+        raise InputError(f"{path}: num_lasers is {num} but {len(lasers)} laser entries are listed")
+    res = cal.get("distance_resolution", 0.002)
+    if not isinstance(res, (int, float)) or isinstance(res, bool) or not 0 < res < 1:
+        raise InputError(f"{path}: distance_resolution: expected a number in (0, 1) metres")
+    entries: dict[int, dict] = {}
+    for i, las in enumerate(lasers):
+        if not isinstance(las, dict):
+            raise InputError(f"{path}: lasers[{i}]: expected a mapping")
+        for key in ("laser_id", "vert_correction", "rot_correction"):
+            v = las.get(key)
+            if not is_number(v):
+                raise InputError(f"{path}: lasers[{i}].{key}: expected a number, got {v!r}")
+        # The driver treats a missing (or null) offset as 0; the offsets are centimetres.
+        for key in ("vert_offset_correction", "horiz_offset_correction"):
+            v = las.get(key)
+            if v is not None and not (is_number(v) and abs(v) <= _MAX_VELODYNE_OFFSET_M):
+                raise InputError(f"{path}: lasers[{i}].{key}: expected a number of metres within "
+                                 f"+-{_MAX_VELODYNE_OFFSET_M:g}, got {v!r}")
+        if las["laser_id"] != int(las["laser_id"]):
+            raise InputError(f"{path}: lasers[{i}].laser_id: expected an integer, got {las['laser_id']!r}")
+        lid = int(las["laser_id"])
+        if lid in entries or not 0 <= lid < num:
+            raise InputError(f"{path}: lasers[{i}].laser_id {lid}: expected unique ids 0..{num - 1}")
+        entries[lid] = las
+    timing = _velodyne_model(num, float(res), path)
+    # The VLS-128 driver multiplies by its own 4 mm constant whatever the YAML says.
+    resolution = 0.004 if timing.model == "VLS-128" else float(res)
+    elev, azoff, origin = [], [], []
+    for lid in range(num):
+        las = entries[lid]
+        w = float(las["vert_correction"])
+        v = float(las.get("vert_offset_correction", 0.0) or 0.0)
+        h = float(las.get("horiz_offset_correction", 0.0) or 0.0)
+        # Rounding drops the radian round trip's last-bit noise (-14.999999999999998).
+        elev.append(round(math.degrees(w), 9))
+        azoff.append(round(math.degrees(float(las["rot_correction"])), 9))
+        origin.append([round(-v * math.sin(w), 12), round(h, 12), round(v * math.cos(w), 12)])
+    columns = int(math.floor(1.0 / (rate_hz * timing.cycle_s) + 1e-9))
+    has_origin = any(any(c != 0 for c in o) for o in origin)
+    return {
+        "name": timing.model,
+        "kind": "spinning",
+        "rate_hz": rate_hz,
+        "columns": columns,
+        "column_period_s": timing.cycle_s,
+        "min_range_m": timing.min_range_m,
+        "max_range_m": timing.max_range_m,
+        "range_resolution_m": resolution,
+        "start_azimuth_deg": 180.0,
+        "spin": "cw",
+        "beams": {"elevation_deg": elev, "azimuth_offset_deg": azoff,
+                  "time_offset_s": timing.offsets(num),
+                  "origin_m": origin if has_origin else None},
+        "noise": {"detect_range_m": timing.max_range_m / 2},
+        "source": str(path),
+    }
