@@ -25,7 +25,8 @@ import numpy as np
 
 from common.errors import InputError
 from motions.clips import MotionClip
-from motions.kinds import GENERATORS, LOCOMOTION, Ctx
+from motions.kinds import GENERATORS, LOCOMOTION
+from motions.posing import Ctx
 from motions.rig import Rig
 
 CMU_DIR = Path(__file__).resolve().parent / "assets" / "cmu"
