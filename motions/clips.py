@@ -5,12 +5,14 @@ frame (Y up, ground plane y = 0, the lowest vertex of the playing body touching 
 optional `betas (10,)`, `fps`, a `kind` label and the `source` it came from.
 
 `load_clip` reads AMASS `.npz` (both releases), BVH (retargeted, `motions.bvh`) and the
-project's own `.npz` (`MotionClip.save`), telling them apart by content.
+project's own `.npz` (`MotionClip.save`), telling them apart by content; `read_pose_file`
+reads bare pose arrays (no clip around them) for previews.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import zipfile
 from pathlib import Path
 from typing import Iterator
@@ -245,3 +247,41 @@ def _read_own(path: Path, npz) -> MotionClip:
     kind = str(npz["kind"]) if "kind" in npz.files else ""
     source = str(npz["source"]) if "source" in npz.files else str(path)
     return MotionClip(npz["pose"], npz["trans"], float(npz["fps"]), kind=kind, source=source, betas=betas)
+
+
+def read_pose_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Poses (T, 72) and optional betas from .npy, .npz ('pose'/'poses', 'betas'), .json or .txt."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: pose file not found")
+    betas = None
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            pose = np.load(path, allow_pickle=False)
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                key = next((k for k in ("pose", "poses") if k in z.files), None)
+                if key is None:
+                    raise InputError(f"{path}: no 'pose' or 'poses' array; found {z.files}")
+                pose = z[key]
+                betas = z["betas"] if "betas" in z.files else None
+        elif suffix == ".json":
+            obj = json.loads(path.read_text())
+            if not isinstance(obj, dict) or "pose" not in obj:
+                raise InputError(f"{path}: expected a JSON object with a 'pose' list (72 numbers)")
+            pose = np.asarray(obj["pose"], dtype=float)
+            b = obj.get("beta", obj.get("betas"))
+            betas = None if b is None else np.asarray(b, dtype=float)
+        elif suffix == ".txt":
+            pose = np.loadtxt(path, ndmin=2)
+        else:
+            raise InputError(f"{path}: unknown pose file type '{suffix}'; expected .npy, .npz, .json or .txt")
+    except (ValueError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: could not read poses ({exc})") from None
+    pose = np.asarray(pose, dtype=float)
+    if pose.ndim == 1:
+        pose = pose[None]
+    if pose.ndim != 2 or pose.shape[1] not in (72, 156, 165):
+        raise InputError(f"{path}: field 'pose': expected shape (72,) or (T, 72), got {pose.shape}")
+    return pose[:, :72], betas

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import InputError
-from motions.clips import MotionClip
+from motions.clips import MotionClip, load_clip
 from motions.kinds import GENERATORS, LOCOMOTION
 from motions.posing import Ctx
 from motions.rig import Rig
@@ -62,6 +62,21 @@ def canonical_kind(kind: str) -> str:
     if key not in GENERATORS:
         raise InputError(f"kind {kind!r}: unknown motion kind; expected one of {list_kinds()}")
     return key
+
+
+def named_clip(name: str, body, seconds: float = 4.0, fps: float | None = None, seed: int = 0,
+               **style) -> MotionClip:
+    """The clip `name` stands for: a clip file (resampled to `fps` if given), else a library
+    kind generated on `body`, `seconds` long at `fps` (default 30), from `seed` and the style."""
+    path = Path(name)
+    if path.is_file():
+        return load_clip(path, fps=fps, body=body)
+    try:
+        canonical_kind(name)
+    except InputError:
+        raise InputError(f"{name}: neither a clip file nor a library kind; "
+                         f"kinds: {', '.join(list_kinds())}") from None
+    return make_clip(name, seconds=seconds, fps=fps or 30.0, seed=seed, body=body, **style)
 
 
 def make_clip(kind: str, seconds: float = 4.0, fps: float = 30.0, seed: int = 0, **style) -> MotionClip:

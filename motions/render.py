@@ -6,6 +6,7 @@ enough for checking poses, not for publication.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Sequence
 
@@ -15,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from common.atomic import atomic_path  # noqa: E402
 
@@ -95,4 +97,39 @@ def render_body_views(vertices: np.ndarray, faces: np.ndarray, path: str | Path,
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
+    return path
+
+
+def render_body_gif(vertices: np.ndarray, faces: np.ndarray, path: str | Path, frame_ms: float,
+                    title: str) -> Path:
+    """Front and side views of posed meshes (T, V, 3) to an animated GIF, one frame each.
+
+    Every frame shares one fixed world window, so travel shows.
+    """
+    views = ("front", "side")
+    limits = []
+    for view in views:
+        xy, _ = project(vertices.reshape(-1, 3), view)
+        lo, hi = xy.min(0) - 0.1, xy.max(0) + 0.1
+        limits.append((lo, hi))
+    images = []
+    for k, verts in enumerate(vertices):
+        fig, axes = plt.subplots(1, 2, figsize=(6, 4), squeeze=False)
+        for ax, view, (lo, hi) in zip(axes[0], views, limits):
+            draw_mesh(ax, verts, faces, view)
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(view, fontsize=8)
+        fig.suptitle(f"{title}  [{k + 1}/{len(vertices)}]", fontsize=8)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=70)
+        plt.close(fig)
+        buf.seek(0)
+        images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=int(round(frame_ms)), loop=0)
     return path

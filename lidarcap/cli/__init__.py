@@ -1,32 +1,24 @@
 """`lidarcap`: one command, with a verb per job.
 
-Each stage package contributes its verbs through a `register(subparsers)`
-function in its own `cli` module; handlers import their heavy dependencies
-lazily so that `lidarcap --help` stays fast.
+Each top-level verb has its own module here, with a `register(add_parser)` function
+that adds the verb (and its sub-verbs) through the `add_parser` of the command's
+subparsers; handlers import their heavy dependencies lazily so that `lidarcap --help`
+stays fast.
 """
 
 from __future__ import annotations
 
 import argparse
 import errno
-import importlib
 import os
 import sys
 
-from lidarcap import __version__
 from common.errors import InputError
+from lidarcap import __version__
+from lidarcap.cli import body, data, evaluate, export, motions, run, simulate, study, train
 
-# Modules that add verbs, in the order they appear in `--help`.
-VERB_MODULES = (
-    "lidarcap.cli.body",
-    "lidarcap.cli.motions_check",
-    "lidarcap.cli.motions",
-    "lidarcap.cli.simulate",
-    "lidarcap.cli.data",
-    "lidarcap.cli.sensor_check",
-    "lidarcap.cli.train",
-    "lidarcap.cli.pipeline",
-)
+# In the order they appear in `--help`: the flow from bodies and motions to results.
+VERBS = (body, motions, simulate, data, train, evaluate, run, study, export)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,8 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"lidarcap-synth {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
-    for name in VERB_MODULES:
-        importlib.import_module(name).register(sub)
+    for verb in VERBS:
+        verb.register(sub.add_parser)
     return parser
 
 

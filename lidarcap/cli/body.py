@@ -1,56 +1,18 @@
-"""`lidarcap body ...`: bake the free body, preview poses."""
+"""`lidarcap body preview | bake | info`: bake the free body, preview poses."""
 
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
-
-import numpy as np
-
-from common.errors import InputError
-
-
-def read_pose_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """Poses (T, 72) and optional betas from .npy, .npz ('pose'/'poses', 'betas'), .json or .txt."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: pose file not found")
-    betas = None
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".npy":
-            pose = np.load(path, allow_pickle=False)
-        elif suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                key = next((k for k in ("pose", "poses") if k in z.files), None)
-                if key is None:
-                    raise InputError(f"{path}: no 'pose' or 'poses' array; found {z.files}")
-                pose = z[key]
-                betas = z["betas"] if "betas" in z.files else None
-        elif suffix == ".json":
-            obj = json.loads(path.read_text())
-            if not isinstance(obj, dict) or "pose" not in obj:
-                raise InputError(f"{path}: expected a JSON object with a 'pose' list (72 numbers)")
-            pose = np.asarray(obj["pose"], dtype=float)
-            b = obj.get("beta", obj.get("betas"))
-            betas = None if b is None else np.asarray(b, dtype=float)
-        elif suffix == ".txt":
-            pose = np.loadtxt(path, ndmin=2)
-        else:
-            raise InputError(f"{path}: unknown pose file type '{suffix}'; expected .npy, .npz, .json or .txt")
-    except (ValueError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: could not read poses ({exc})") from None
-    pose = np.asarray(pose, dtype=float)
-    if pose.ndim == 1:
-        pose = pose[None]
-    if pose.ndim != 2 or pose.shape[1] not in (72, 156, 165):
-        raise InputError(f"{path}: field 'pose': expected shape (72,) or (T, 72), got {pose.shape}")
-    return pose[:, :72], betas
+from typing import Callable
 
 
 def _preview(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
     from motions.body import load_body_model
+    from motions.clips import read_pose_file
     from motions.render import render_body_views
 
     body = load_body_model(args.body)
@@ -65,14 +27,16 @@ def _preview(args: argparse.Namespace) -> int:
 
 
 def _bake(args: argparse.Namespace) -> int:
-    from motions.bake import bake_free_body
+    from motions.bake import DEFAULT_OUT, bake_free_body
 
-    path = bake_free_body(args.out, seed=args.seed, n_samples=args.samples)
+    path = bake_free_body(args.out or DEFAULT_OUT, seed=args.seed, n_samples=args.samples)
     print(path)
     return 0
 
 
 def _info(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from motions.body import load_body_model
 
     body = load_body_model(args.body)
@@ -82,9 +46,9 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("body", help="body models: bake the free body, preview poses",
-                       description="Body models: SMPL-format files and the shipped free body.")
+def register(add_parser: Callable[..., argparse.ArgumentParser]) -> None:
+    p = add_parser("body", help="body models: bake the free body, preview poses",
+                   description="Body models: SMPL-format files and the shipped free body.")
     verbs = p.add_subparsers(dest="body_verb", metavar="VERB")
     verbs.required = True
 
@@ -99,7 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     pb = verbs.add_parser("bake", help="bake the free anny body into the SMPL file format",
                           description="Re-create motions/assets/free_body.npz from the anny package "
                                       "(needs `pip install lidarcap-synth[bake]`).")
-    pb.add_argument("--out", default=str(Path(__file__).resolve().parent / "assets" / "free_body.npz"))
+    # No default here: motions.bake owns the shipped asset's path.
+    pb.add_argument("--out")
     pb.add_argument("--seed", type=int, default=0)
     pb.add_argument("--samples", type=int, default=1000, help="phenotype samples for the shape PCA")
     pb.set_defaults(func=_bake)

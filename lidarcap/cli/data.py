@@ -1,9 +1,10 @@
-"""`lidarcap data prepare <source>`: real data → the project's HDF5 layout."""
+"""`lidarcap data prepare | evaluate | sensor-check`: real data in the project's HDF5 layout."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Callable
 
 
 def _optional_float(text: str) -> float | None:
@@ -38,9 +39,11 @@ def _add_crop(p: argparse.ArgumentParser) -> None:
                    help="drop crops with fewer points (default 1: only empty boxes)")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    data = subparsers.add_parser("data", help="real-data conversion",
-                                 description="Real LiDAR person data in the project's HDF5 layout.")
+def register(add_parser: Callable[..., argparse.ArgumentParser]) -> None:
+    from lidarcap.sensor_check import SENSORS
+
+    data = add_parser("data", help="real-data conversion",
+                      description="Real LiDAR person data in the project's HDF5 layout.")
     verbs = data.add_subparsers(dest="data_verb", metavar="VERB")
     verbs.required = True
     prep = verbs.add_parser("prepare", help="convert a source into the HDF5 layout",
@@ -107,6 +110,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_evaluate)
 
+    sc = verbs.add_parser("sensor-check", help="points per person vs distance: real crops against the simulator",
+                          description="Simulate the real crops' sensor (HDL-64E for KITTI, Waymo TOP) scanning "
+                                      "the free body at every real crop's distance and compare the point counts "
+                                      "(binned medians). Writes sensor_check.json, sensor_check.md and "
+                                      "points_vs_distance.png to --out.")
+    sc.add_argument("--real", required=True, type=Path, help="prepared crop file (lidarcap data prepare)")
+    sc.add_argument("--sensor", required=True, choices=SENSORS, help="sensor preset of the real data")
+    sc.add_argument("--out", required=True, type=Path, help="output directory")
+    sc.add_argument("--height", type=float, default=None,
+                    help="sensor height above the ground, m (default: the file's sensor_height, else "
+                         "1.73 for the HDL-64E and 2.18 for Waymo TOP)")
+    sc.add_argument("--draws", type=int, default=8, help="simulated scans per real crop (default 8)")
+    sc.add_argument("--bin", type=float, default=2.0, help="distance bin width, m (default 2)")
+    sc.add_argument("--azimuth", type=float, nargs=2, default=(-40.0, 40.0), metavar=("LO", "HI"),
+                    help="bearing range of the simulated person, deg from the sensor's +x (default -40 40)")
+    sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument("--quiet", action="store_true", help="no progress bar")
+    sc.set_defaults(func=_sensor_check)
+
 
 def _reader_kwargs(args: argparse.Namespace) -> dict:
     from common.config import from_dict
@@ -159,4 +181,14 @@ def _evaluate(args: argparse.Namespace) -> int:
                             progress=not args.quiet)
     print(report.table)
     print(f"wrote {', '.join(str(p) for p in report.files)}")
+    return 0
+
+
+def _sensor_check(args: argparse.Namespace) -> int:
+    from lidarcap.sensor_check import sensor_check
+
+    res = sensor_check(args.real, args.sensor, args.out, height=args.height, draws=args.draws, bin_m=args.bin,
+                       seed=args.seed, azimuth_deg=tuple(args.azimuth), progress=not args.quiet)
+    print(res.table)
+    print(f"wrote {', '.join(str(p) for p in res.files)}")
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Callable
 
 from common.config import parse_overrides
 
@@ -46,10 +47,10 @@ def _merge(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("simulate", help="simulate a LiDARCap-format dataset (HDF5 + release layout)",
-                       description="Scan moving bodies with a simulated LiDAR and write the official "
-                                   "LiDARCap HDF5 files, the LiDARHuman26M release layout and a summary.")
+def register(add_parser: Callable[..., argparse.ArgumentParser]) -> None:
+    p = add_parser("simulate", help="simulate a LiDARCap-format dataset (HDF5 + release layout)",
+                   description="Scan moving bodies with a simulated LiDAR and write the official "
+                               "LiDARCap HDF5 files, the LiDARHuman26M release layout and a summary.")
     p.add_argument("--config", help="simulation YAML (e.g. configs/simulate/quick.yaml)")
     p.add_argument("--out", help="output directory (empty, or a started run with --resume)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -64,4 +65,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("shards", nargs="+", metavar="SHARD_DIR", help="the --out directories of the shards")
     m.add_argument("--out", required=True, help="output directory (empty or new)")
     m.set_defaults(func=_merge)
-

@@ -1,4 +1,4 @@
-"""`lidarcap train`, `lidarcap finetune`, `lidarcap evaluate`.
+"""`lidarcap train`, `lidarcap finetune`: one training run, from scratch or from a checkpoint.
 
 Multi-process training: `torchrun --nproc_per_node K -m lidarcap.cli train --config ...`
 (gloo on CPU, nccl on CUDA; only rank 0 writes files).
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from common.config import parse_overrides
 
@@ -46,54 +46,25 @@ def _finetune(args: argparse.Namespace) -> int:
     return _run_training(args, overrides, args.init_from, args.freeze_encoder)
 
 
-def _evaluate(args: argparse.Namespace) -> int:
-    from train.evaluate import evaluate_checkpoint
+def register(add_parser: Callable[..., argparse.ArgumentParser]) -> None:
+    run = argparse.ArgumentParser(add_help=False)
+    run.add_argument("--config", required=True, type=Path, help="training YAML (see configs/train/)")
+    run.add_argument("--resume", action="store_true",
+                     help="continue from checkpoint_dir/last.pt (starts fresh if there is none)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config value, e.g. --set optim.lr=3e-4 (repeatable)")
 
-    report = evaluate_checkpoint(args.checkpoint, args.data, args.out, normalize=args.normalize,
-                                 body=args.body, device=args.device, batch_size=args.batch_size,
-                                 amp=args.amp, progress=not args.quiet, joints=args.joints)
-    print(report.table)
-    print(f"wrote {', '.join(str(p) for p in report.files)}")
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--config", required=True, type=Path, help="training YAML (see configs/train/)")
-    common.add_argument("--resume", action="store_true",
-                        help="continue from checkpoint_dir/last.pt (starts fresh if there is none)")
-    common.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a config value, e.g. --set optim.lr=3e-4 (repeatable)")
-
-    p = subparsers.add_parser("train", parents=[common], help="pretrain LiDARCap on split files",
-                              description="Train LiDARCap from a YAML config. Checkpoints, log.csv and the "
-                                          "resolved config go to checkpoint_dir.")
+    p = add_parser("train", parents=[run], help="pretrain LiDARCap on split files",
+                   description="Train LiDARCap from a YAML config. Checkpoints, log.csv and the "
+                               "resolved config go to checkpoint_dir.")
     p.set_defaults(func=_train)
 
-    p = subparsers.add_parser("finetune", parents=[common], help="fine-tune a trained checkpoint on new data",
-                              description="Start from a checkpoint's weights (and its model settings) and "
-                                          "train on the config's data with a fresh optimiser.")
+    p = add_parser("finetune", parents=[run], help="fine-tune a trained checkpoint on new data",
+                   description="Start from a checkpoint's weights (and its model settings) and "
+                               "train on the config's data with a fresh optimiser.")
     p.add_argument("--from", dest="init_from", required=True, type=Path, help="checkpoint to start from")
     p.add_argument("--freeze-encoder", action="store_true",
                    help="keep the PointNet++ encoder fixed (weights and BatchNorm statistics)")
     p.add_argument("--fraction", type=float, default=None,
                    help="keep this share of the training data (data.fraction_unit: sequences or windows)")
     p.set_defaults(func=_finetune)
-
-    p = subparsers.add_parser("evaluate", help="run a checkpoint over split files with the official protocol",
-                              description="Writes metrics.json, metrics.md (paper Table 1 columns), "
-                                          "per_distance.png and predictions.npz to --out.")
-    p.add_argument("--checkpoint", required=True, type=Path)
-    p.add_argument("--data", required=True, nargs="+", type=Path, help="split file(s), evaluated in order")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument("--normalize", choices=["trans", "centroid"], default=None,
-                   help="input normalisation (default: the checkpoint's)")
-    p.add_argument("--body", default=None,
-                   help="body model for the metrics: 'free' or an SMPL .pkl/.npz (default: the checkpoint's)")
-    p.add_argument("--joints", choices=["regressed", "skeleton"], default="regressed",
-                   help="scored joints: J_regressor @ posed vertices (official) or the posed skeleton")
-    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
-    p.add_argument("--batch-size", type=int, default=16, help="windows per forward pass")
-    p.add_argument("--amp", action="store_true", help="mixed precision (bf16 on CPU, fp16 on CUDA)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_evaluate)
