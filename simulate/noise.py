@@ -1,9 +1,10 @@
 """The sensor's imperfections: range noise and bias, quantisation, ray drop,
 beam divergence (footprint mixing at silhouette edges) and intensity.
 
-All parameters live in the sensor YAML (`noise:` and `intensity:` sections)
-and every random draw comes from a seeded `np.random.Generator`. The functions
-are pure numpy; `simulate.scan` calls them in this order per frame:
+All parameters live in the sensor YAML (`noise:` and `intensity:` sections);
+`resolve_noise` sets a caller's `noise` argument on top of them. Every random draw
+comes from a seeded `np.random.Generator`. The functions are pure numpy;
+`simulate.scan` calls them in this order per frame:
 
 1. `footprint_offsets` spreads each beam into sub-rays over its divergence cone;
 2. `mix_footprint` merges the sub-ray returns of a beam into one return:
@@ -21,10 +22,12 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import field
+from typing import Any, Protocol
 
 import numpy as np
 
-from common.config import ConfigError, rng
+from common.config import ConfigError, from_dict, rng
+from common.errors import InputError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +66,28 @@ class IntensityConfig:
     background_reflectivity: float = field(default=0.2, metadata=rng(0.0, 1.0))
     # CARLA's atmospheric attenuation default (reference/sensors.md section 7).
     attenuation_per_m: float = field(default=0.004, metadata=rng(0.0, 1.0))
+
+
+class NoisySensor(Protocol):
+    """What `resolve_noise` reads of a sensor (a simulate.sensors.Sensor, which imports
+    this module): its noise defaults."""
+
+    @property
+    def noise(self) -> NoiseConfig: ...
+
+
+def resolve_noise(sensor: NoisySensor, noise: Any) -> NoiseConfig | None:
+    """None -> exact; True or "default" -> the sensor's defaults; a NoiseConfig;
+    or a dict of fields set on top of the sensor's defaults."""
+    if noise is None or noise is False:
+        return None
+    if noise is True or noise == "default":
+        return sensor.noise
+    if isinstance(noise, NoiseConfig):
+        return noise
+    if isinstance(noise, dict):
+        return from_dict(NoiseConfig, {**dataclasses.asdict(sensor.noise), **noise}, prefix="noise")
+    raise InputError(f"noise: expected None, True, 'default', a NoiseConfig or a dict, got {noise!r}")
 
 
 def laser_bias(cfg: NoiseConfig, num_beams: int) -> np.ndarray:

@@ -17,7 +17,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from common.config import from_dict
 from common.errors import InputError
 from simulate import noise as nz
 from simulate.embree import INVALID_ID, Scene
@@ -102,20 +101,6 @@ def _check_pose(pose: Any) -> np.ndarray:
     return m
 
 
-def resolve_noise(sensor: Sensor, noise: Any) -> nz.NoiseConfig | None:
-    """None -> exact; True or "default" -> the sensor's defaults; a NoiseConfig;
-    or a dict of fields set on top of the sensor's defaults."""
-    if noise is None or noise is False:
-        return None
-    if noise is True or noise == "default":
-        return sensor.noise
-    if isinstance(noise, nz.NoiseConfig):
-        return noise
-    if isinstance(noise, dict):
-        return from_dict(nz.NoiseConfig, {**dataclasses.asdict(sensor.noise), **noise}, prefix="noise")
-    raise InputError(f"noise: expected None, True, 'default', a NoiseConfig or a dict, got {noise!r}")
-
-
 # The 8 corners of a box as a mask: True takes the max, False the min coordinate.
 _CORNERS = np.array([[i & 1, i & 2, i & 4] for i in range(8)], dtype=bool)
 
@@ -168,7 +153,7 @@ class Scanner:
         each deformable extra mesh, in order (K as for the body)."""
         keyframes, key_times = _keyframes(vertices, times, self.num_vertices)
         movers = [(self.body_id, Keyframes(keyframes, key_times))] + self._movers(extra_vertices, key_times)
-        cfg = resolve_noise(sensor, noise)
+        cfg = nz.resolve_noise(sensor, noise)
         consts = _sensor_constants(sensor)
         R, t = consts.lidar_in_world(pose)
         fp = _footprint(cfg)
