@@ -44,7 +44,8 @@ from simulate.noise import IntensityConfig, NoiseConfig
 from simulate.ouster_metadata import check_ouster_mode, is_ouster, read_ouster_metadata
 from simulate.velodyne_calibration import velodyne_sensor_dict
 
-PRESET_DIR = Path(__file__).resolve().parent.parent / "configs" / "sensors"
+# Package data, so that an installed wheel has them; configs/sensors links here.
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
 # Rays one frame may cast: real sensors stay near 10^6 (VLS-128 at 5 Hz); far beyond,
 # a typo would only be found when the frame's arrays exhaust memory.
 MAX_RAYS_PER_FRAME = 10_000_000

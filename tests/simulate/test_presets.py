@@ -1,4 +1,5 @@
-"""The shipped presets in configs/sensors/ against their sources.
+"""The shipped presets (package data in simulate/presets/, linked from configs/sensors/)
+against their sources, and their place in the package.
 
 Where the vendor files are at hand (CI keeps a copy of shared/ beside the clone, at
 ../shared/reference/sensors), each preset must be exactly what `load_sensor` makes
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,7 @@ from simulate.raycast import frame_rays
 from simulate.sensors import PRESET_DIR, available_presets, load_sensor
 from tests.simulate.test_sensors import _driver_xyz, _sdk_xyz
 
+REPO = Path(__file__).resolve().parents[2]
 REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "reference" / "sensors"
 
 # Preset -> its reference file under shared/reference/sensors (configs/sensors/LICENSES/README.md).
@@ -63,6 +66,16 @@ LIVOX_SHA256 = {
     "livox-avia": "3d39810ebe552fcd118a5943d966d2c51c500b075378e17485a303998bfe9d8d",
     "livox-mid-360": "88655bb4b0f6b11660fb48ae0dce035231f52b5bbb9ccac7d99a5742d9d7375e",
 }
+
+
+def test_presets_are_package_data_behind_configs_sensors():
+    assert PRESET_DIR == REPO / "simulate" / "presets"
+    # The README's path is the same files, not a copy that could drift.
+    assert (REPO / "configs" / "sensors").resolve() == PRESET_DIR
+    globs = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["simulate"]
+    shipped = {p for g in globs for p in PRESET_DIR.parent.glob(g)}
+    left_out = [p for p in PRESET_DIR.rglob("*") if p.is_file() and p not in shipped]
+    assert shipped and not left_out, f"not in the wheel's package data: {left_out}"
 
 
 def test_every_preset_is_pinned_here():
