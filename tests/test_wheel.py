@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import tomllib
 import venv
 from pathlib import Path
 
@@ -25,9 +26,10 @@ import pytest
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("common", "motions", "simulate", "realdata", "train", "lidarcap")
-# Build outputs and local state at the top of the checkout: not sources of the wheel.
-NOT_SOURCES = {".git", ".venv", ".venv-bake", "build", "dist", "out", "runs", ".pytest_cache", ".cache"}
+PACKAGES = tuple(p.rstrip("*") for p in
+                 tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"])
+# What the wheel is built from (pyproject.toml names README.md as the long description).
+SOURCES = ("pyproject.toml", "README.md", *PACKAGES)
 TINY_CONFIG = """\
 seed: 0
 sensor: velodyne-vlp-16
@@ -38,11 +40,6 @@ train: {sequences: 1, frames: 3}
 test: {sequences: 0}
 output: {hdf5: true, release: false, summary: true}
 """
-
-
-def _not_sources(folder: str, names: list[str]) -> set[str]:
-    skip = {n for n in names if n == "__pycache__" or n.endswith(".egg-info")}
-    return skip | (NOT_SOURCES & set(names) if Path(folder) == ROOT else set())
 
 
 def _run(cmd: list, cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
@@ -57,10 +54,15 @@ def wheel_env(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     work = tmp_path_factory.mktemp("wheel")
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
     env["OMP_NUM_THREADS"] = "1"
-    # A copy of the checkout, so that the build's own build/ folder cannot feed the wheel
-    # files deleted since (or race with another build of the checkout).
+    # A copy of the sources, so that a build/ folder left in the checkout cannot feed the
+    # wheel files deleted since (nor race with another build there).
     src = work / "src"
-    shutil.copytree(ROOT, src, symlinks=True, ignore=_not_sources)
+    src.mkdir()
+    for name in SOURCES:
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(ROOT / name, src / name)
     _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "--no-index",
           "-w", work / "dist", src], work, env)
     (wheel,) = (work / "dist").glob("lidarcap_synth-*.whl")
