@@ -1,7 +1,7 @@
 """End-to-end dataset generation speed: OS1-128 1024x10, the free body walking at 12-28 m.
 
 Figures, all measured in this run:
-- sequence: frames/s of `simulate.dataset.simulate_sequence` in one process (sampling the
+- sequence: frames/s of `simulate.sequence.simulate_sequence` in one process (sampling the
   clip at the firing windows, batched skinning, BVH refit, culled cast, noise, crop,
   labels, 512-point fix), with a breakdown by stage; the motion clip is made once
   beforehand and read from a file, so clip synthesis is not counted;
@@ -33,7 +33,7 @@ import numpy as np
 
 def _config(clip_path: Path, sequences: int, frames: int, **extra):
     from common.config import from_dict
-    from simulate.dataset import SimulateConfig
+    from simulate.config import SimulateConfig
 
     data = {"seed": 0, "sensor": "ouster-os1-128", "motions": {"kinds": [], "clips": [str(clip_path)]},
             "train": {"sequences": sequences, "frames": frames}, "test": {"sequences": 0},
@@ -75,25 +75,26 @@ class _Timers:
 
 
 def bench_sequence(cfg, repeat: int) -> dict:
-    import simulate.dataset as ds
+    from simulate import sequence
+    from simulate.config import plan_sequences
     from simulate.scan import Scanner
     from simulate.skinning import FixedShapeSkinner
 
-    ctx = ds.Context(cfg)
-    plans = ds.plan_sequences(cfg)
-    ds.simulate_sequence(ctx, plans[0])                      # warm: clip file, skinner, Embree
+    ctx = sequence.Context(cfg)
+    plans = plan_sequences(cfg)
+    sequence.simulate_sequence(ctx, plans[0])                      # warm: clip file, skinner, Embree
     timers = _Timers()
     timers.wrap(Scanner, "scan", "scan (refit + culled cast + noise)")
     timers.wrap(FixedShapeSkinner, "vertices", "skinning")
     timers.wrap(FixedShapeSkinner, "heights", "grounding")
-    timers.wrap(ds, "_firing_windows", "firing windows")
-    timers.wrap(ds, "crop_person", "crop")
+    timers.wrap(sequence, "_firing_windows", "firing windows")
+    timers.wrap(sequence, "crop_person", "crop")
     frames, points = 0, []
     t0 = time.perf_counter()
     try:
         for _ in range(repeat):
             for plan in plans:
-                r = ds.simulate_sequence(ctx, plan)
+                r = sequence.simulate_sequence(ctx, plan)
                 frames += r["meta"]["frames"]
                 points += [len(p) for p in r["ragged"]["raw_points"]]
     finally:
@@ -106,7 +107,7 @@ def bench_sequence(cfg, repeat: int) -> dict:
 
 
 def bench_generate(cfg, workers: int) -> dict:
-    from simulate.dataset import generate
+    from simulate.run import generate
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -118,13 +119,13 @@ def bench_generate(cfg, workers: int) -> dict:
 
 def bench_plain(cfg, frames: int) -> dict:
     """Every frame done the plain way: full skinning twice, every ray of the frame cast."""
-    import simulate.dataset as ds
     from simulate.frames import sample_clip
     from simulate.scan import Scanner
     from simulate.scene import draw_mount, ground_mesh, place_subject, to_sensor
     from simulate.segment import crop_person
+    from simulate.sequence import Context
 
-    ctx = ds.Context(cfg)
+    ctx = Context(cfg)
     clip = ctx.clip_file(Path(cfg.motions.clips[0]))
     gen = np.random.default_rng(0)
     body, sensor, period = ctx.body, ctx.sensor, ctx.frame_period
@@ -149,15 +150,17 @@ def bench_plain(cfg, frames: int) -> dict:
 
 def _assemble_in_memory(cfg, chunks: dict, out: Path) -> None:
     """The split files the way assemble wrote them before it streamed: all at once."""
-    import simulate.dataset as ds
     from common import layout
+    from simulate.assembly import _pad
+    from simulate.chunks import load_chunk
+    from simulate.config import SPLITS, plan_sequences
 
-    plans = ds.plan_sequences(cfg)
-    for split in ds.SPLITS:
-        kept = [r for r in (ds.load_chunk(chunks[p.index]) for p in plans if p.split == split)
+    plans = plan_sequences(cfg)
+    for split in SPLITS:
+        kept = [r for r in (load_chunk(chunks[p.index]) for p in plans if p.split == split)
                 if len(r["frames"]["pose"])]
         if kept:
-            padded = [ds._pad(r) for r in kept]
+            padded = [_pad(r) for r in kept]
             frames = {k: np.concatenate([f[k] for f, _ in padded]) for k in padded[0][0]}
             ragged = {k: [row for _, rg in padded for row in rg[k]] for k in padded[0][1]}
             layout.write_split(out / f"lidarcap_{split}.hdf5", frames, ragged,
@@ -178,13 +181,15 @@ def _assemble_peak(way: str, traced: bool, cfg_dict: dict, chunks: dict, out: st
     """
     import tracemalloc
 
-    import simulate.dataset as ds
     from common.config import from_dict
     from simulate import release, summary  # noqa: F401  (imported by assemble; not counted)
+    from simulate.assembly import assemble
+    from simulate.chunks import load_chunk
+    from simulate.config import SimulateConfig
 
-    cfg = from_dict(ds.SimulateConfig, cfg_dict)
+    cfg = from_dict(SimulateConfig, cfg_dict)
     chunks = {i: Path(p) for i, p in chunks.items()}
-    ds.load_chunk(chunks[min(chunks)])
+    load_chunk(chunks[min(chunks)])
     if traced:
         tracemalloc.start()
     else:
@@ -193,7 +198,7 @@ def _assemble_peak(way: str, traced: bool, cfg_dict: dict, chunks: dict, out: st
         before = _status_kib("VmRSS")
     t0 = time.perf_counter()
     if way == "streamed":
-        ds.assemble(cfg, chunks, Path(out))
+        assemble(cfg, chunks, Path(out))
     else:
         _assemble_in_memory(cfg, chunks, Path(out))
     wall = time.perf_counter() - t0
@@ -209,12 +214,14 @@ def bench_memory(cfg, tmp: Path) -> dict:
 
     import h5py
 
-    import simulate.dataset as ds
     from common.config import to_dict
+    from simulate.chunks import chunk_path
+    from simulate.config import plan_sequences
+    from simulate.run import generate
 
     cfg = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, keep_chunks=True))
-    summary = ds.generate(cfg, tmp / "mem", progress=False)
-    chunks = {p.index: str(ds.chunk_path(tmp / "mem", p.index)) for p in ds.plan_sequences(cfg)}
+    summary = generate(cfg, tmp / "mem", progress=False)
+    chunks = {p.index: str(chunk_path(tmp / "mem", p.index)) for p in plan_sequences(cfg)}
     out = {"sequences": cfg.train.sequences, "frames": summary["splits"]["train"]["frames"]}
     for way in ("in_memory", "streamed"):
         out[way] = {}

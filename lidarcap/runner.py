@@ -57,7 +57,8 @@ class Runner:
 
     # ------------------------------------------------------------------ simulate
     def simulate(self, name: str, config: str | Path, overrides: dict[str, Any] | None = None) -> Dataset:
-        from simulate.dataset import generate, input_digest, load_simulate_config
+        from simulate.config import input_digest, load_simulate_config
+        from simulate.run import generate
 
         cfg = load_simulate_config(config, overrides)
         key = input_digest(cfg)[:12]

@@ -148,16 +148,21 @@ def _load_cached(path: str) -> BodyModel:
     return BodyModel(read_smpl_file(path))
 
 
+def body_path(name: str | Path) -> Path:
+    """The file a body name stands for: the shipped free body for 'free', else the path given."""
+    return FREE_BODY_PATH if str(name) == "free" else Path(name)
+
+
 def load_body_model(name_or_path: str | Path = "free") -> BodyModel:
     """'free' for the shipped body, or the path of an SMPL-format .pkl/.npz file."""
-    if str(name_or_path) == "free":
-        if not FREE_BODY_PATH.is_file():
-            raise InputError(f"{FREE_BODY_PATH}: the shipped free body is missing; "
+    path = body_path(name_or_path)
+    if path == FREE_BODY_PATH:
+        if not path.is_file():
+            raise InputError(f"{path}: the shipped free body is missing; "
                              "rebuild it with `lidarcap body bake` (needs the [bake] extra)")
-        model = _load_cached(str(FREE_BODY_PATH))
+        model = _load_cached(str(path))
         model.name = "free"
         return model
-    path = Path(name_or_path)
     if not path.exists():
         raise InputError(f"{path}: body model not found; expected 'free' or the path of an "
                          "SMPL .pkl/.npz file")

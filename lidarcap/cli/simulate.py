@@ -23,7 +23,8 @@ def _print_summary(summary: dict) -> None:
 
 def _simulate(args: argparse.Namespace) -> int:
     from common.errors import InputError
-    from simulate.dataset import generate, load_simulate_config
+    from simulate.config import load_simulate_config
+    from simulate.run import generate
 
     if args.config is None or args.out is None:
         raise InputError("simulate: --config and --out are required (or use `lidarcap simulate merge`)")
@@ -41,7 +42,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _merge(args: argparse.Namespace) -> int:
-    from simulate.dataset import merge
+    from simulate.assembly import merge
 
     _print_summary(merge(args.shards, args.out))
     return 0

@@ -17,7 +17,7 @@ import yaml
 
 from lidarcap.cli import describe_os_error, main
 from common.config import to_dict
-from simulate.dataset import generate
+from simulate.run import generate
 from tests.simulate.test_generate import _files, assets  # noqa: F401  (assets is a fixture)
 from tests.realdata.test_kitti import object_tree, scene
 from tests.simulate.test_simulate_faults import _small

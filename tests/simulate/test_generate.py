@@ -2,6 +2,7 @@
 files, labels against the scanned points, the release layout, resume, shards and merge,
 the empty-frame policy, and the CLI."""
 
+import shutil
 from pathlib import Path
 
 import h5py
@@ -14,8 +15,13 @@ from common.config import ConfigError, from_dict, to_dict
 from common.errors import InputError
 from motions.body import load_body_model
 from motions.clips import MotionClip
-from simulate import dataset
-from simulate.dataset import SimulateConfig, generate, merge
+from simulate import assembly, run
+from simulate.assembly import merge
+from simulate.chunks import save_chunk
+from simulate.config import SimulateConfig, input_digest, load_simulate_config, plan_sequences
+from simulate.run import generate, parse_shard
+from simulate.sensors import sensor_input_files
+from simulate.sequence import Context, _Posed
 from common.layout import read_split
 from tests.fixtures.smpl_files import reference_lbs, write_official_pkl
 from tests.fixtures.tube_body import tube_model
@@ -212,7 +218,7 @@ def test_summary_and_pictures(single_run):
 def test_resume_after_an_interruption_is_byte_identical(single_run, assets, tmp_path, monkeypatch):
     ref, cfg, _ = single_run
     out = tmp_path / "out"
-    real = dataset.simulate_sequence
+    real = run.simulate_sequence
     calls = []
 
     def flaky(ctx, plan):
@@ -220,18 +226,40 @@ def test_resume_after_an_interruption_is_byte_identical(single_run, assets, tmp_
         if len(calls) == 2:
             raise KeyboardInterrupt
         return real(ctx, plan)
-    monkeypatch.setattr(dataset, "simulate_sequence", flaky)
+    monkeypatch.setattr(run, "simulate_sequence", flaky)
     with pytest.raises(KeyboardInterrupt):
         generate(cfg, out, progress=False)
     assert not (out / "lidarcap_train.hdf5").exists()
     with pytest.raises(InputError, match="--resume"):
         generate(cfg, out, progress=False)
-    monkeypatch.setattr(dataset, "simulate_sequence", real)
+    monkeypatch.setattr(run, "simulate_sequence", real)
     generate(cfg, out, resume=True, progress=False)
     assert _files(out) == _files(ref)
     # A different config cannot resume this directory.
     with pytest.raises(InputError, match="different config"):
         generate(_cfg(assets, seed=8), out, resume=True, progress=False)
+
+
+def test_resume_refuses_a_changed_sensor_pattern_file(assets, tmp_path):
+    """The Livox pattern a sensor file names is an input too: new bytes in it change the
+    digest, and --resume will not continue a run made with the old ones."""
+    preset, pattern = sensor_input_files("livox-avia")
+    sensor = tmp_path / "sensor" / preset.name
+    copied = sensor.parent / pattern.relative_to(preset.parent)
+    copied.parent.mkdir(parents=True)
+    shutil.copy(preset, sensor)
+    shutil.copy(pattern, copied)
+    cfg = _cfg(assets, sensor=str(sensor), **{"train.sequences": 1, "train.frames": 4, "test.sequences": 0,
+                                              "output.summary": False})
+    digest = input_digest(cfg)
+    out = tmp_path / "out"
+    generate(cfg, out, progress=False)
+    rays = np.load(copied)
+    rays[0] += 1e-3
+    np.save(copied, rays)
+    assert input_digest(cfg) != digest
+    with pytest.raises(InputError, match="different config or input files"):
+        generate(cfg, out, resume=True, progress=False)
 
 
 def test_shards_merge_into_the_single_run(single_run, tmp_path):
@@ -296,16 +324,23 @@ def test_config_errors(assets, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("train: {sequences: 1, frame: 3}\n")
     with pytest.raises(ConfigError, match="bad.yaml.*train.frame"):
-        dataset.load_simulate_config(bad)
+        load_simulate_config(bad)
     with pytest.raises(ConfigError, match="weights"):
         _cfg(assets, **{"motions.weights": [1.0, 2.0]})
     with pytest.raises(InputError, match="--shard"):
-        dataset.parse_shard("3/2")
-    assert dataset.parse_shard("1/4") == (1, 4)
+        parse_shard("3/2")
+    assert parse_shard("1/4") == (1, 4)
     with pytest.raises(ConfigError, match="style.walking.body"):
         _cfg(assets, **{"motions.kinds": ["walking"], "motions.style": {"walking": {"body": "free"}}})
     with pytest.raises(ConfigError, match=r"low, high"):
         _cfg(assets, **{"motions.kinds": ["walking"], "motions.style": {"walking": {"speed": [2, 1]}}})
+    # One knob for noise: `noise:` would silently win over noise keys in sensor_overrides.
+    for key, inner in (("noise.range_sigma_m", "range_sigma_m"), ("noise", r"\.\.\.")):
+        with pytest.raises(ConfigError, match=rf"sensor_overrides\.{key}': .*noise: \{{{inner}: "):
+            _cfg(assets, sensor_overrides={key: 0.01})
+    with pytest.raises(ConfigError, match=r"bad.yaml: key 'sensor_overrides.noise'"):
+        bad.write_text("sensor_overrides: {columns: 512}\n")
+        load_simulate_config(bad, {"sensor_overrides.noise.range_sigma_m": 0.01})
 
 
 def test_a_short_recording_shortens_the_sequence(assets, tmp_path):
@@ -352,10 +387,10 @@ def test_imu_of_a_body_standing_still_reads_gravity(assets, tmp_path):
 
 def test_shipped_configs_load_with_their_documented_sizes():
     root = Path(__file__).resolve().parents[2] / "configs" / "simulate"
-    quick = dataset.load_simulate_config(root / "quick.yaml")
+    quick = load_simulate_config(root / "quick.yaml")
     assert quick.train.sequences * quick.train.frames + quick.test.sequences * quick.test.frames <= 200
     assert quick.train.sequences > 0 and quick.test.sequences > 0
-    lh = dataset.load_simulate_config(root / "lidarhuman26m.yaml")
+    lh = load_simulate_config(root / "lidarhuman26m.yaml")
     assert lh.test.sequences * lh.test.frames == 24000
     assert lh.train.sequences * lh.train.frames + 24000 == 184000
     assert lh.scene.mount.heights == [4.9, 5.7, 6.5] and len(lh.motions.kinds) == 20
@@ -364,7 +399,7 @@ def test_shipped_configs_load_with_their_documented_sizes():
 @pytest.mark.slow
 def test_quick_config_runs(tmp_path):
     root = Path(__file__).resolve().parents[2] / "configs" / "simulate"
-    summary = generate(dataset.load_simulate_config(root / "quick.yaml"), tmp_path / "q", progress=False)
+    summary = generate(load_simulate_config(root / "quick.yaml"), tmp_path / "q", progress=False)
     assert summary["splits"]["train"]["frames"] > 0 and summary["splits"]["test"]["frames"] > 0
     assert (tmp_path / "q/lidarcap_train.hdf5").is_file() and (tmp_path / "q/lidarcap_test.hdf5").is_file()
 
@@ -418,7 +453,7 @@ def test_scanned_mesh_is_the_labelled_smpl(assets):
     from simulate.scene import Mount, PlacementConfig, place_subject
 
     cfg = _cfg(assets, **{"scene.mount": {"heights": [5.7], "tilt_deg": [7.0, 7.0]}})
-    ctx = dataset.Context(cfg)
+    ctx = Context(cfg)
     body = ctx.body
     clip = load_clip(assets["clip"], body=body)
     betas = ctx.subject_betas[1]
@@ -427,7 +462,7 @@ def test_scanned_mesh_is_the_labelled_smpl(assets):
     pose, trans = sample_clip(clip.pose, clip.trans, clip.fps, times)
     mount = Mount(5.7, 7.0)
     pl = place_subject(PlacementConfig(), trans + j0, 0.0, pose[0, :3], mount, np.random.default_rng(0))
-    posed = dataset._Posed(ctx, 1, clip, 0.0, pl, times)
+    posed = _Posed(ctx, 1, clip, 0.0, pl, times)
     verts = posed.vertices(slice(None)).transpose(1, 0, 2)
     R, t = posed.placement.clip_to_sensor()
     pose_l, trans_l = transform_smpl(pose, trans, j0, R, t)
@@ -478,15 +513,15 @@ def test_assemble_streams_the_concatenated_dataset(assets, tmp_path, monkeypatch
     from common.layout import write_split
 
     cfg = _cfg(assets, **{"train.sequences": 5, "test.sequences": 2, "output.summary_scans": 5})
-    plans = dataset.plan_sequences(cfg)
+    plans = plan_sequences(cfg)
     rng = np.random.default_rng(11)
     lengths = [20, 0, 16, 3, 33, 1, 18]   # padded to 32, -, 16, 16, 48; 16, 32
     seqs = [_fake_sequence(rng, p, n) for p, n in zip(plans, lengths)]
     chunks = {p.index: tmp_path / "chunks" / f"{p.index}.npz" for p in plans}
     for p, s in zip(plans, seqs):
-        dataset.save_chunk(chunks[p.index], s)
+        save_chunk(chunks[p.index], s)
     alive, most = [], [0]
-    real_load = dataset.load_chunk
+    real_load = assembly.load_chunk
 
     def load(path, plan):
         most[0] = max(most[0], sum(ref() is not None for ref in alive))
@@ -494,10 +529,10 @@ def test_assemble_streams_the_concatenated_dataset(assets, tmp_path, monkeypatch
         alive.append(weakref.ref(r["frames"]["pose"]))
         return r
     shown = []
-    monkeypatch.setattr(dataset, "load_chunk", load)
+    monkeypatch.setattr(assembly, "load_chunk", load)
     monkeypatch.setattr(summary, "plot_scans", lambda examples, path: shown.extend(examples))
     out = tmp_path / "out"
-    result = dataset.assemble(cfg, chunks, out)
+    result = assembly.assemble(cfg, chunks, out)
     assert most[0] <= 2   # the chunk just written may still be referenced while the next one is read
     assert result["splits"]["train"]["frames"] == 72 and result["splits"]["train"]["sequences_without_frames"] == 1
 

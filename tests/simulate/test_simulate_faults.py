@@ -17,8 +17,10 @@ from common.atomic import LOCK_NAME, locked, sweep_temporaries
 from lidarcap.cli import main as cli_main
 from common.config import ConfigError, to_dict
 from common.errors import InputError
-from simulate import dataset
-from simulate.dataset import generate, merge
+from simulate import memory, run
+from simulate.assembly import merge
+from simulate.chunks import chunk_path
+from simulate.run import generate
 from tests.simulate.test_generate import _cfg, _files, assets  # noqa: F401  (assets is a fixture)
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -72,7 +74,7 @@ def _interrupted_before_assembly(cfg, out: Path, monkeypatch) -> None:
     def stop(*args):
         raise KeyboardInterrupt
     with monkeypatch.context() as m:
-        m.setattr(dataset, "assemble", stop)
+        m.setattr(run, "assemble", stop)
         with pytest.raises(KeyboardInterrupt):
             generate(cfg, out, progress=False)
 
@@ -115,7 +117,7 @@ def test_resume_refuses_a_chunk_whose_name_leaves_out(assets, tmp_path, monkeypa
     cfg = _small(assets)
     out = tmp_path / "run" / "out"
     _interrupted_before_assembly(cfg, out, monkeypatch)
-    chunk = dataset.chunk_path(out, 2)
+    chunk = chunk_path(out, 2)
     _rewrite_chunk(chunk, name="../../../../../x")
     before = _all_files(tmp_path)
     with pytest.raises(InputError, match=rf"{chunk}: field 'meta.name'"):
@@ -142,7 +144,7 @@ def test_a_damaged_chunk_on_resume_is_named_and_a_rerun_repairs_it(assets, refer
     cfg = _small(assets)
     out = tmp_path / "out"
     _interrupted_before_assembly(cfg, out, monkeypatch)
-    chunk = dataset.chunk_path(out, 1)
+    chunk = chunk_path(out, 1)
     chunk.write_bytes(chunk.read_bytes()[:100])
     cfg_path = tmp_path / "small.yaml"
     cfg_path.write_text(yaml.safe_dump(to_dict(cfg)))
@@ -203,7 +205,7 @@ def test_a_full_disk_is_one_line_and_resume_gives_the_same_bytes(assets, referen
 def test_resume_sweeps_the_temporaries_of_a_killed_run(assets, reference, tmp_path, monkeypatch):
     cfg = _small(assets)
     out = tmp_path / "out"
-    real = dataset.simulate_sequence
+    real = run.simulate_sequence
     calls = []
 
     def killed(ctx, plan):
@@ -211,7 +213,7 @@ def test_resume_sweeps_the_temporaries_of_a_killed_run(assets, reference, tmp_pa
         if len(calls) == 2:
             raise KeyboardInterrupt
         return real(ctx, plan)
-    monkeypatch.setattr(dataset, "simulate_sequence", killed)
+    monkeypatch.setattr(run, "simulate_sequence", killed)
     with pytest.raises(KeyboardInterrupt):
         generate(cfg, out, progress=False)
     monkeypatch.undo()
@@ -304,19 +306,19 @@ def test_frame_bytes_from_the_layout(assets):
     # pose 72 + shape 10 + trans 3 + point_clouds 512 x 3 + points_num 1 + full_joints 24 x 3 doubles,
     # seq_id, frame_id, distance, sensor_height (8 bytes each) and is_pad (1 byte).
     plain = (72 + 10 + 3 + 1536 + 1 + 72) * 8 + 4 * 8 + 1
-    assert dataset.frame_bytes(_small(assets)) == plain == 13585
+    assert memory.frame_bytes(_small(assets)) == plain == 13585
     # IMU: acceleration and angular rate of 17 segments, 3 doubles each.
-    assert dataset.frame_bytes(_small(assets, **{"output.imu": True})) == plain + 2 * 17 * 3 * 8
+    assert memory.frame_bytes(_small(assets, **{"output.imu": True})) == plain + 2 * 17 * 3 * 8
 
 
 def test_a_sequence_too_long_for_memory_is_refused_before_anything_runs(assets, tmp_path, capsys):
-    per = dataset.MEMORY_COPIES * 13585
+    per = memory.MEMORY_COPIES * 13585
     fits = _small(assets, **{"test.frames": 1000})
-    dataset.check_memory(fits, available=1000 * per)
+    memory.check_memory(fits, available=1000 * per)
     with pytest.raises(ConfigError, match=r"test\.frames: 1001 frames .* of at most 1000 frames"):
-        dataset.check_memory(_small(assets, **{"test.frames": 1001}), available=1000 * per)
+        memory.check_memory(_small(assets, **{"test.frames": 1001}), available=1000 * per)
     with pytest.raises(ConfigError, match=r"x 2 workers.* of at most 500 frames"):
-        dataset.check_memory(fits, workers=2, available=1000 * per)
+        memory.check_memory(fits, workers=2, available=1000 * per)
     # The case on this machine: 10 million frames is some 380 GiB (3 x 13585 bytes a frame).
     cfg_path = tmp_path / "small.yaml"
     cfg_path.write_text(yaml.safe_dump(to_dict(_small(assets))))
