@@ -1,8 +1,9 @@
 """`lidarcap run`: simulate → pretrain → fine-tune (when a target domain is set) → evaluate,
 then a report folder with the paper-style tables and figures.
 
-Every stage is cached by a content hash of its config and inputs (lidarcap.runner), so
-a rerun skips finished stages and an interrupted one resumes.
+Every stage's config is loaded and checked before the first stage runs. Every stage is
+cached by a content hash of its config and inputs (lidarcap.runner), so a rerun skips
+finished stages and an interrupted one resumes.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import dataclasses
 import time
 from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -19,7 +20,11 @@ import yaml
 from common.atomic import write_text
 from common.config import ConfigError, load_config, rng, to_dict
 from lidarcap.runner import (Dataset, Runner, baseline_evaluation, mean_pose, points_and_distance,
-                             write_json)
+                             simulate_config, train_config, write_json)
+
+if TYPE_CHECKING:
+    from simulate.config import SimulateConfig
+    from train.config import TrainConfig
 
 
 @dataclasses.dataclass
@@ -50,6 +55,10 @@ class FinetuneConfig:
     # usually too small to train a network from its random start.
     scratch_overrides: dict[str, Any] = field(default_factory=dict)
 
+    def validate(self) -> None:
+        if self.scratch_overrides and not self.scratch:
+            raise ConfigError("key 'scratch_overrides' applies to the scratch run, and 'scratch' is false")
+
 
 @dataclasses.dataclass
 class PipelineConfig:
@@ -66,52 +75,96 @@ class PipelineConfig:
     # Simulation processes, one per core at most; the data are the same for any count.
     workers: int = field(default=1, metadata=rng(1, 256))
 
+    def validate(self) -> None:
+        if self.target is None:
+            default = FinetuneConfig()
+            given = [f"finetune.{f.name}" for f in dataclasses.fields(FinetuneConfig)
+                     if getattr(self.finetune, f.name) != getattr(default, f.name)]
+            if given:
+                raise ConfigError(f"key(s) {', '.join(given)} apply to fine-tuning on a target domain, "
+                                  f"and there is no 'target'")
+        check_workers(self.workers, self.source, self.target)
+
+
+def check_workers(workers: int, *domains: DomainConfig | None) -> None:
+    """Refuse simulation processes where no domain is simulated: they would do nothing."""
+    if workers > 1 and not any(d is not None and d.simulate is not None for d in domains):
+        raise ConfigError(f"key 'workers': {workers} simulation processes, and no domain is simulated "
+                          f"here (all are split files)")
+
 
 def load_pipeline_config(path: str | Path, overrides: dict[str, Any] | None = None) -> PipelineConfig:
     return load_config(PipelineConfig, path, overrides)
 
 
-def _domain(runner: Runner, name: str, d: DomainConfig) -> Dataset:
-    if d.simulate is not None:
-        return runner.simulate(name, d.simulate, d.overrides)
+def load_domain(where: str, d: DomainConfig) -> SimulateConfig | None:
+    """The simulate config of domain `d` (key `where`) with its overrides; None for split files."""
+    return None if d.simulate is None else simulate_config(where, d.simulate, d.overrides)
+
+
+def domain_data(runner: Runner, name: str, d: DomainConfig, simulate: SimulateConfig | None) -> Dataset:
+    """The data of domain `d`: simulated from `simulate` (from `load_domain`), or its split files."""
+    if simulate is not None:
+        return runner.simulate(name, simulate)
     return runner.real(name, d.train, d.test)
+
+
+@dataclasses.dataclass(frozen=True)
+class StageConfigs:
+    """Every stage config of a pipeline, with its overrides, loaded before any stage runs."""
+
+    source: SimulateConfig | None
+    target: SimulateConfig | None
+    pretrain: TrainConfig
+    finetune: TrainConfig | None
+    scratch: TrainConfig | None
+
+
+def stage_configs(cfg: PipelineConfig) -> StageConfigs:
+    """Load and check every stage config `cfg` names; an error names the key that gave it."""
+    has_target = cfg.target is not None
+    ft_path = cfg.finetune.config or cfg.pretrain
+    ft_over = {**cfg.pretrain_overrides, **cfg.finetune.overrides}
+    return StageConfigs(
+        source=load_domain("source", cfg.source),
+        target=load_domain("target", cfg.target) if has_target else None,
+        pretrain=train_config("pretrain", cfg.pretrain, cfg.pretrain_overrides),
+        finetune=train_config("finetune", ft_path, ft_over) if has_target else None,
+        scratch=train_config("finetune.scratch_overrides", ft_path, {**ft_over, **cfg.finetune.scratch_overrides})
+        if has_target and cfg.finetune.scratch else None)
 
 
 def run_pipeline(cfg: PipelineConfig) -> Path:
     """Run every stage (cached) and write `<out>/report/report.md`; returns its path."""
     t0 = time.perf_counter()
+    stages = stage_configs(cfg)
     runner = Runner(cfg.out, progress=cfg.progress, workers=cfg.workers)
-    source = _domain(runner, "source", cfg.source)
-    pre = runner.train("pretrain", cfg.pretrain, source, overrides=cfg.pretrain_overrides)
+    source = domain_data(runner, "source", cfg.source, stages.source)
+    pre = runner.train("pretrain", stages.pretrain, source)
     evals = [runner.evaluate("pretrain-on-source", pre, source)]
     runs = [pre]
     target = None
     if cfg.target is not None:
-        target = _domain(runner, "target", cfg.target)
-        ft_cfg = cfg.finetune.config or cfg.pretrain
-        ft_over = {**cfg.pretrain_overrides, **cfg.finetune.overrides}
+        target = domain_data(runner, "target", cfg.target, stages.target)
         evals.append(runner.evaluate("pretrain-on-target", pre, target))
-        ft = runner.train("finetune", ft_cfg, target, overrides=ft_over, init=pre,
+        ft = runner.train("finetune", stages.finetune, target, init=pre,
                           freeze=cfg.finetune.freeze_encoder, fraction=cfg.finetune.fraction)
         runs.append(ft)
         evals.append(runner.evaluate("finetune-on-target", ft, target))
-        if cfg.finetune.scratch:
-            sc = runner.train("scratch", ft_cfg, target, overrides={**ft_over, **cfg.finetune.scratch_overrides},
-                              fraction=cfg.finetune.fraction)
+        if stages.scratch is not None:
+            sc = runner.train("scratch", stages.scratch, target, fraction=cfg.finetune.fraction)
             runs.append(sc)
             evals.append(runner.evaluate("scratch-on-target", sc, target))
     # Context for the numbers: the mean training pose, scored like a model.
     from motions.body import load_body_model
 
-    from train.config import load_train_config
-
-    pre_cfg = load_train_config(Path(pre["checkpoint"]).with_name("config.yaml"))
-    body = load_body_model(pre_cfg.body)
-    still = mean_pose(source.train, pre_cfg.data)
-    baselines = [baseline_evaluation("mean-pose-on-source", still, source, body, pre_cfg.data)]
+    data_cfg = stages.pretrain.data
+    body = load_body_model(stages.pretrain.body)
+    still = mean_pose(source.train, data_cfg)
+    baselines = [baseline_evaluation("mean-pose-on-source", still, source, body, data_cfg)]
     if target is not None:
-        baselines.append(baseline_evaluation("mean-pose-on-target", still, target, body, pre_cfg.data))
-    return write_report(cfg, runner, source, target, runs, evals, baselines, body, pre_cfg.data,
+        baselines.append(baseline_evaluation("mean-pose-on-target", still, target, body, data_cfg))
+    return write_report(cfg, runner, source, target, runs, evals, baselines, body, data_cfg,
                         time.perf_counter() - t0)
 
 

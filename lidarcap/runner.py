@@ -5,17 +5,23 @@ are compositions of these three calls. This is the one module that knows every s
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
 
-from common.config import to_dict
+from common.config import ConfigError, to_dict
 from common.errors import InputError
 from lidarcap.stages import StageCache, content_hash
+
+if TYPE_CHECKING:
+    from simulate.config import SimulateConfig
+    from train.config import TrainConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +47,49 @@ def file_key(paths: list[str | Path]) -> str:
     return content_hash(items)
 
 
+@contextlib.contextmanager
+def _named(where: str) -> Iterator[None]:
+    """A config error prefixed with the workflow key that named the config."""
+    try:
+        yield
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def simulate_config(where: str, path: str | Path, overrides: dict[str, Any] | None = None) -> SimulateConfig:
+    """A simulate stage's config with `overrides` applied, loaded before any stage runs;
+    an error names `where`, the workflow key that gave it."""
+    from simulate.config import load_simulate_config
+
+    with _named(where):
+        return load_simulate_config(path, overrides)
+
+
+def train_config(where: str, path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """A training stage's config with `overrides` applied, loaded before any stage runs;
+    an error names `where`, the workflow key that gave it.
+
+    Settings a training stage would ignore are refused: it trains without a validation
+    split (the test split must not pick the checkpoint) and at the label fraction the
+    workflow gives it.
+    """
+    from train.config import TrainConfig, load_train_config
+
+    default = TrainConfig()
+    with _named(where):
+        cfg = load_train_config(path, overrides)
+        if cfg.best_on != default.best_on:
+            raise ConfigError(f"{path}: key 'best_on': {cfg.best_on} picks best.pt on a validation split, and "
+                              f"a pipeline stage has none (the test split must not pick the checkpoint), so "
+                              f"best.pt is the lowest training loss; set best_on: {default.best_on} (e.g. in "
+                              f"the overrides)")
+        if cfg.data.fraction != default.data.fraction:
+            raise ConfigError(f"{path}: key 'data.fraction': a pipeline stage trains on the label fraction "
+                              f"its workflow gives (pretraining on all labels; finetune.fraction, a study's "
+                              f"fractions); leave data.fraction out")
+    return cfg
+
+
 class Runner:
     def __init__(self, root: str | Path, progress: bool = True, log=print, workers: int = 1):
         """workers: simulation processes (the data do not depend on it)."""
@@ -56,11 +105,11 @@ class Runner:
         return result
 
     # ------------------------------------------------------------------ simulate
-    def simulate(self, name: str, config: str | Path, overrides: dict[str, Any] | None = None) -> Dataset:
-        from simulate.config import input_digest, load_simulate_config
+    def simulate(self, name: str, cfg: SimulateConfig) -> Dataset:
+        """`cfg`: from `simulate_config`."""
+        from simulate.config import input_digest
         from simulate.run import generate
 
-        cfg = load_simulate_config(config, overrides)
         key = input_digest(cfg)[:12]
 
         def stage(work: Path) -> dict:
@@ -80,19 +129,18 @@ class Runner:
                        key=file_key(list(train) + list(test)))
 
     # ------------------------------------------------------------------ train
-    def train(self, name: str, config: str | Path, data: Dataset, *, overrides: dict[str, Any] | None = None,
-              init: dict | None = None, freeze: bool = False, fraction: float = 1.0) -> dict:
-        """Train on `data.train`; `init` is another train result to start from.
+    def train(self, name: str, cfg: TrainConfig, data: Dataset, *, init: dict | None = None,
+              freeze: bool = False, fraction: float = 1.0) -> dict:
+        """Train `cfg` (from `train_config`) on `data.train`; `init` is another train result
+        to start from.
 
         No validation split is passed: the test split must not pick the checkpoint, so
         best.pt is the best training loss, as in the official release (best-train-loss).
         """
-        from train.config import load_train_config
         from train.loop import train
 
         if not data.train:
             raise InputError(f"dataset '{data.name}' has no training split")
-        cfg = load_train_config(config, overrides)
         cfg = dataclasses.replace(cfg, progress=self.progress, data=dataclasses.replace(
             cfg.data, train=[Path(p) for p in data.train], val=[], fraction=fraction))
         described = to_dict(cfg)

@@ -4,6 +4,8 @@
 - distance: points and error against distance (the paper's distance figure);
 - fraction: scratch against pretrain + fine-tune at several label fractions (a curve);
 - ablation: model/loss variants by config overrides (the paper's Tables 2–3).
+
+Each study loads and checks every stage config it names before its first stage runs.
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ import numpy as np
 
 from common.atomic import write_text
 from common.config import ConfigError, load_config, rng
-from lidarcap.pipeline import DomainConfig, _domain
-from lidarcap.runner import Runner, points_and_distance, write_json
+from lidarcap.pipeline import DomainConfig, check_workers, domain_data, load_domain
+from lidarcap.runner import Runner, points_and_distance, simulate_config, train_config, write_json
 
 
 @dataclasses.dataclass
@@ -47,6 +49,9 @@ class DistanceStudyConfig:
     progress: bool = True
     workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
+    def validate(self) -> None:
+        check_workers(self.workers, self.data)
+
 
 @dataclasses.dataclass
 class FractionStudyConfig:
@@ -63,6 +68,9 @@ class FractionStudyConfig:
     progress: bool = True
     workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
+    def validate(self) -> None:
+        check_workers(self.workers, self.source, self.target)
+
 
 @dataclasses.dataclass
 class AblationStudyConfig:
@@ -70,6 +78,8 @@ class AblationStudyConfig:
     out: Path = Path("runs/study-ablation")
     data: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
     train: Path = Path("configs/train/tiny.yaml")
+    # Dotted train-config overrides of every variant, under the variant's own.
+    train_overrides: dict[str, Any] = field(default_factory=dict)
     # Row label → dotted train-config overrides (e.g. {model.temporal: gru_only}).
     variants: dict[str, dict[str, Any]] = field(default_factory=lambda: {"P++ / ST-GCN (full)": {}})
     progress: bool = True
@@ -78,6 +88,7 @@ class AblationStudyConfig:
     def validate(self) -> None:
         if not self.variants:
             raise ConfigError("key 'variants': expected at least one variant")
+        check_workers(self.workers, self.data)
 
 
 STUDIES = {"sensors": SensorStudyConfig, "distance": DistanceStudyConfig,
@@ -98,11 +109,13 @@ def _slug(text: str) -> str:
 def run_sensors(cfg: SensorStudyConfig) -> Path:
     from lidarcap import report
 
+    sims = {s: simulate_config(f"simulate (sensor {s})", cfg.simulate, {"sensor": s}) for s in cfg.sensors}
+    train = train_config("train", cfg.train, cfg.train_overrides)
     runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
-    data = {s: runner.simulate(f"sensor-{_slug(s)}", cfg.simulate, {"sensor": s}) for s in cfg.sensors}
+    data = {s: runner.simulate(f"sensor-{_slug(s)}", sims[s]) for s in cfg.sensors}
     matrix = np.full((len(cfg.sensors), len(cfg.sensors)), np.nan)
     for i, a in enumerate(cfg.sensors):
-        model = runner.train(f"on-{_slug(a)}", cfg.train, data[a], overrides=cfg.train_overrides)
+        model = runner.train(f"on-{_slug(a)}", train, data[a])
         for j, b in enumerate(cfg.sensors):
             ev = runner.evaluate(f"{_slug(a)}-on-{_slug(b)}", model, data[b])
             matrix[i, j] = ev["unpadded"]["mpjpe"]
@@ -120,9 +133,11 @@ def run_sensors(cfg: SensorStudyConfig) -> Path:
 def run_distance(cfg: DistanceStudyConfig) -> Path:
     from lidarcap import report
 
+    sim = load_domain("data", cfg.data)
+    train = train_config("train", cfg.train, cfg.train_overrides)
     runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
-    data = _domain(runner, "data", cfg.data)
-    model = runner.train("model", cfg.train, data, overrides=cfg.train_overrides)
+    data = domain_data(runner, "data", cfg.data, sim)
+    model = runner.train("model", train, data)
     ev = runner.evaluate("model-on-test", model, data)
     counts, dist = points_and_distance(data.test)
     folder = Path(cfg.out) / "report"
@@ -153,15 +168,19 @@ def run_distance(cfg: DistanceStudyConfig) -> Path:
 def run_fraction(cfg: FractionStudyConfig) -> Path:
     from lidarcap import report
 
+    source_sim = load_domain("source", cfg.source)
+    target_sim = load_domain("target", cfg.target)
+    # Pretraining and scratch runs train the same config.
+    train = train_config("train", cfg.train, cfg.train_overrides)
+    finetune = train_config("finetune_overrides", cfg.train, {**cfg.train_overrides, **cfg.finetune_overrides})
     runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
-    source = _domain(runner, "source", cfg.source)
-    target = _domain(runner, "target", cfg.target)
-    pre = runner.train("pretrain", cfg.train, source, overrides=cfg.train_overrides)
+    source = domain_data(runner, "source", cfg.source, source_sim)
+    target = domain_data(runner, "target", cfg.target, target_sim)
+    pre = runner.train("pretrain", train, source)
     results = {"scratch": [], "pretrain + finetune": []}
     for f in cfg.fractions:
-        ft = runner.train(f"finetune-{f:g}", cfg.train, target, init=pre, freeze=cfg.freeze_encoder,
-                          overrides={**cfg.train_overrides, **cfg.finetune_overrides}, fraction=f)
-        sc = runner.train(f"scratch-{f:g}", cfg.train, target, overrides=cfg.train_overrides, fraction=f)
+        ft = runner.train(f"finetune-{f:g}", finetune, target, init=pre, freeze=cfg.freeze_encoder, fraction=f)
+        sc = runner.train(f"scratch-{f:g}", train, target, fraction=f)
         results["pretrain + finetune"].append(runner.evaluate(f"finetune-{f:g}", ft, target)["unpadded"]["mpjpe"])
         results["scratch"].append(runner.evaluate(f"scratch-{f:g}", sc, target)["unpadded"]["mpjpe"])
     folder = Path(cfg.out) / "report"
@@ -185,11 +204,14 @@ def run_fraction(cfg: FractionStudyConfig) -> Path:
 def run_ablation(cfg: AblationStudyConfig) -> Path:
     from train.evaluate import markdown_table
 
+    sim = load_domain("data", cfg.data)
+    variants = {label: train_config(f"variants.{label}", cfg.train, {**cfg.train_overrides, **overrides})
+                for label, overrides in cfg.variants.items()}
     runner = Runner(cfg.out, cfg.progress, workers=cfg.workers)
-    data = _domain(runner, "data", cfg.data)
+    data = domain_data(runner, "data", cfg.data, sim)
     rows = []
-    for label, overrides in cfg.variants.items():
-        model = runner.train(f"variant-{_slug(label)}", cfg.train, data, overrides=overrides)
+    for label, train in variants.items():
+        model = runner.train(f"variant-{_slug(label)}", train, data)
         rows.append((label, runner.evaluate(f"variant-{_slug(label)}", model, data)["unpadded"]))
     folder = Path(cfg.out) / "report"
     write_json(folder / "ablation.json", {label: m for label, m in rows})

@@ -7,7 +7,10 @@ out: runs/demo
 source: {simulate: configs/simulate/demo_source.yaml}
 target: {simulate: configs/simulate/demo_target.yaml}
 pretrain: configs/train/tiny.yaml
-pretrain_overrides: {epochs: 25}
+# Stages train without a validation split (the test split must not pick the checkpoint),
+# so best.pt is the lowest training loss: best_on: val_loss says so (tiny.yaml's val_mpjpe
+# would be refused).
+pretrain_overrides: {epochs: 25, best_on: val_loss}
 finetune:
   fraction: 0.25
   freeze_encoder: false

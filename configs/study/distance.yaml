@@ -7,4 +7,7 @@ data:
   # Uniform distances fill every bin (the paper's table leaves the ends nearly empty).
   overrides: {scene.placement.distance: uniform}
 train: configs/train/tiny.yaml
-train_overrides: {epochs: 25}
+# Stages train without a validation split (the test split must not pick the checkpoint),
+# so best.pt is the lowest training loss: best_on: val_loss says so (tiny.yaml's val_mpjpe
+# would be refused).
+train_overrides: {epochs: 25, best_on: val_loss}

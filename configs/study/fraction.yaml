@@ -7,7 +7,10 @@ out: runs/study-fraction
 source: {simulate: configs/simulate/demo_source.yaml}
 target: {simulate: configs/simulate/demo_target.yaml}
 train: configs/train/tiny.yaml
-train_overrides: {epochs: 25, data.fraction_unit: window}
+# Stages train without a validation split (the test split must not pick the checkpoint),
+# so best.pt is the lowest training loss: best_on: val_loss says so (tiny.yaml's val_mpjpe
+# would be refused).
+train_overrides: {epochs: 25, best_on: val_loss, data.fraction_unit: window}
 fractions: [0.01, 0.1, 1.0]
 # Fine-tuning at lr 1e-4: at the pretraining lr of 1.5e-3 the demo's fine-tune scored worse
 # than no fine-tuning at all.

@@ -16,8 +16,9 @@ from tests.train.test_metrics import loop_summary
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _micro(tmp_path: Path) -> Path:
-    """Demo configs shrunk to seconds: 2+1 sequences of 16 frames, one training epoch."""
+def _micro(tmp_path: Path, edit=None) -> Path:
+    """Demo configs shrunk to seconds: 2+1 sequences of 16 frames, one training epoch;
+    `edit(config)` changes the pipeline config before it is written."""
     sims = {}
     for name in ("demo_source", "demo_target"):
         cfg = yaml.safe_load((ROOT / "configs/simulate" / f"{name}.yaml").read_text())
@@ -28,10 +29,12 @@ def _micro(tmp_path: Path) -> Path:
     pipe = yaml.safe_load((ROOT / "configs/pipeline/demo.yaml").read_text())
     pipe.update(out=str(tmp_path / "run"), progress=False,
                 source={"simulate": str(sims["demo_source"])}, target={"simulate": str(sims["demo_target"])},
-                pretrain=str(ROOT / "configs/train/tiny.yaml"), pretrain_overrides={"epochs": 1, "batch_size": 2},
-                examples=2)
+                pretrain=str(ROOT / "configs/train/tiny.yaml"),
+                pretrain_overrides={**pipe["pretrain_overrides"], "epochs": 1, "batch_size": 2}, examples=2)
     pipe["finetune"].update(fraction=0.5, overrides={"epochs": 1, "batch_size": 2, "optim.lr": 2e-4},
                             scratch_overrides={"optim.lr": 1e-3})
+    if edit is not None:
+        edit(pipe)
     path = tmp_path / "micro.yaml"
     path.write_text(yaml.safe_dump(pipe))
     return path
@@ -178,6 +181,71 @@ def test_export_ply_and_bad_config(micro_run, tmp_path, capsys):
     bad.write_text("name: x\nsource: {simulate: a.yaml, train: [b.hdf5]}\n")
     assert cli_main(["run", "--config", str(bad)]) == 2
     assert "expected either 'simulate'" in capsys.readouterr().err
+
+
+def _refused(tmp_path: Path, edit, capsys) -> str:
+    """The error of running the micro pipeline changed by `edit`, checked to come before any
+    stage ran: no output folder, so nothing was simulated."""
+    cfg = _micro(tmp_path, edit)
+    assert cli_main(["run", "--config", str(cfg)]) == 2
+    assert not (tmp_path / "run").exists()
+    return capsys.readouterr().err
+
+
+def _set(*keys_value):
+    """An edit setting the nested key path `keys_value[:-1]` to `keys_value[-1]`."""
+    *keys, value = keys_value
+
+    def edit(pipe):
+        node = pipe
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        node[keys[-1]] = value
+    return edit
+
+
+@pytest.mark.parametrize("edit, named", [
+    # The last stage config loaded: checked before the first simulation all the same.
+    (_set("finetune", "scratch_overrides", {"optim.lrr": 1e-3}), ["finetune.scratch_overrides", "optim.lrr"]),
+    (_set("finetune", "overrides", {"epochs": 1, "optim.lrr": 1e-3}), ["finetune:", "optim.lrr"]),
+    (_set("target", "overrides", {"scene.placment": {}}), ["target:", "scene.placment"]),
+    (_set("finetune", "config", "missing.yaml"), ["finetune:", "missing.yaml: config file not found"]),
+])
+def test_every_stage_config_is_checked_before_any_stage_runs(tmp_path, capsys, edit, named):
+    err = _refused(tmp_path, edit, capsys)
+    for text in named:
+        assert text in err
+
+
+@pytest.mark.parametrize("edit, named", [
+    # A pipeline stage has no validation split: best.pt is the lowest training loss.
+    (_set("pretrain_overrides", {"epochs": 1, "best_on": "val_mpjpe"}), ["pretrain:", "'best_on'", "validation"]),
+    # Its label fraction is finetune.fraction (and all labels for pretraining).
+    (_set("finetune", "overrides", {"data.fraction": 0.5}), ["finetune:", "'data.fraction'", "finetune.fraction"]),
+    (lambda p: p.pop("target"), ["finetune.overrides, finetune.fraction, finetune.scratch_overrides",
+                                 "no 'target'"]),
+    (_set("finetune", "scratch", False), ["'scratch_overrides'", "'scratch' is false"]),
+    (lambda p: p.update(source={"train": ["a.hdf5"], "test": ["b.hdf5"]}, target=None, finetune={}, workers=2),
+     ["'workers'", "no domain is simulated"]),
+])
+def test_a_setting_that_would_do_nothing_is_refused(tmp_path, capsys, edit, named):
+    err = _refused(tmp_path, edit, capsys)
+    for text in named:
+        assert text in err
+
+
+def test_stage_configs_carry_their_overrides(tmp_path):
+    from lidarcap.pipeline import stage_configs
+
+    def no_scratch(pipe):
+        pipe["finetune"].update(scratch=False, scratch_overrides={})
+
+    stages = stage_configs(load_pipeline_config(_micro(tmp_path)))
+    assert [c.optim.lr for c in (stages.finetune, stages.scratch)] == [2e-4, 1e-3]
+    assert stages.pretrain.optim.lr == 1.5e-3 and stages.pretrain.epochs == stages.scratch.epochs == 1
+    assert stages.target.train.sequences == 2 and stages.source.sensor != stages.target.sensor
+    assert stage_configs(load_pipeline_config(_micro(tmp_path, no_scratch))).scratch is None
+    assert not (tmp_path / "run").exists()
 
 
 def test_export_rerun_recording(micro_run, tmp_path):

@@ -13,7 +13,8 @@ from lidarcap.cli import main as cli_main
 from tests.lidarcap.test_pipeline import saved_prediction_summary
 
 ROOT = Path(__file__).resolve().parents[2]
-TRAIN = {"epochs": 1, "batch_size": 2}
+# best_on: val_loss as in configs/study/*.yaml (tiny.yaml's val_mpjpe is refused in a study).
+TRAIN = {"epochs": 1, "batch_size": 2, "best_on": "val_loss"}
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +77,43 @@ def _check_distance_table(text: str, folder: Path) -> None:
         want = saved_prediction_summary(ev["predictions"], np.flatnonzero((pred_dist >= lo) & (pred_dist < hi)))
         assert float(mpjpe) == pytest.approx(want["mpjpe"], abs=0.05 + 1e-9), label
         assert float(pa) == pytest.approx(want["pa_mpjpe"], abs=0.05 + 1e-9), label
+
+
+BAD = {"optim.lrr": 1e-3}
+SPLITS = {"train": ["a.hdf5"], "test": ["b.hdf5"]}
+
+
+@pytest.mark.parametrize("kind, changes, named", [
+    # Each a study's last stage config: checked before its first simulation all the same.
+    ("sensors", lambda dom: {"train_overrides": {**TRAIN, **BAD}}, ["train:", "optim.lrr"]),
+    ("distance", lambda dom: {"train_overrides": {**TRAIN, **BAD}}, ["train:", "optim.lrr"]),
+    ("fraction", lambda dom: {"finetune_overrides": BAD}, ["finetune_overrides:", "optim.lrr"]),
+    ("fraction", lambda dom: {"target": {**dom, "overrides": {"scene.placment": {}}}}, ["target:", "scene.placment"]),
+    ("ablation", lambda dom: {"variants": {"full": {}, "bad": BAD}}, ["variants.bad:", "optim.lrr"]),
+    ("sensors", lambda dom: {"simulate": "missing.yaml"},
+     ["simulate (sensor ouster-os1-128):", "missing.yaml: config file not found"]),
+    # Settings a study's stages would ignore.
+    ("distance", lambda dom: {"train_overrides": {"epochs": 1}}, ["train:", "'best_on'", "validation"]),
+    ("ablation", lambda dom: {"train_overrides": {**TRAIN, "data.fraction": 0.5}}, ["'data.fraction'"]),
+    ("distance", lambda dom: {"data": SPLITS, "workers": 2}, ["'workers'", "no domain is simulated"]),
+    ("fraction", lambda dom: {"source": SPLITS, "target": SPLITS, "workers": 2},
+     ["'workers'", "no domain is simulated"]),
+])
+def test_every_stage_config_is_checked_before_any_stage_runs(micro_sim, tmp_path, capsys, kind, changes, named):
+    _, sim = micro_sim
+    dom = {"simulate": str(sim)}
+    base = {"sensors": {"simulate": str(sim), "sensors": ["ouster-os1-128", "velodyne-hdl-64e"],
+                        "train_overrides": TRAIN},
+            "distance": {"data": dom, "train_overrides": TRAIN},
+            "fraction": {"source": dom, "target": dom, "train_overrides": TRAIN},
+            "ablation": {"data": dom, "variants": {"full": TRAIN}}}[kind]
+    path = _study(tmp_path, kind, **{**base, **changes(dom)})
+    assert cli_main(["study", kind, "--config", str(path)]) == 2
+    err = capsys.readouterr().err
+    for text in named:
+        assert text in err
+    # Nothing ran: no output folder.
+    assert not (tmp_path / kind).exists()
 
 
 @pytest.mark.slow
