@@ -1,8 +1,7 @@
-"""lidarcap-synth: shared utilities and the command-line front end.
+"""lidarcap-synth, top floor: the `lidarcap` command, the pipeline, the studies, reports and export.
 
-The stage packages (`motions`, `simulate`, `train`) depend only on the small
-utility modules here (`config`, `atomic`); `cli` and `pipeline` sit on top of
-every stage.
+It composes the stages (`motions`, `simulate`, `realdata`, `train`), which share only the
+ground package `common`; no stage imports this package (docs/architecture.md).
 """
 
 __version__ = "0.1.0"
