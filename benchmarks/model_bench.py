@@ -207,7 +207,7 @@ def main() -> None:
     for variant in args.variants:
         if "bf16" in variant and not fused_linear_supported(torch.bfloat16):
             # torch would emulate the bfloat16 products (a Linear was ~10x slower than float32
-            # on a Zen 1), and amp runs float32 on such a CPU anyway (train.loop.autocast).
+            # on a Zen 1), and amp runs float32 on such a CPU anyway (train.device.autocast).
             print(f"\n[{variant}] skipped: oneDNN has no bfloat16 matrix product on this CPU "
                   f"({torch.backends.cpu.get_cpu_capability()})")
             continue

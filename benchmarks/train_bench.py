@@ -4,7 +4,7 @@ Each CPU variant runs in a fresh process (malloc settings only take effect there
 and is compared with the plain float32 baseline measured in the same run:
 
   baseline     float32, glibc malloc defaults
-  malloc       float32, no heap trimming / no mmap (train.loop.tune_glibc_malloc)
+  malloc       float32, no heap trimming / no mmap (train.device.tune_glibc_malloc)
   malloc+bf16  as malloc, with bfloat16 autocast (where oneDNN runs bfloat16)
 
 Inference is timed on windows of T = 16 frames × 512 points, at batch 1 (one window
@@ -48,7 +48,7 @@ def measure(device_name: str, amp: bool, tune: bool, threads: int, min_time: flo
 
     from motions.body import load_body_model
     from train.body_layer import SkeletonJoints
-    from train.loop import autocast, tune_glibc_malloc
+    from train.device import autocast, tune_glibc_malloc
     from train.losses import LossConfig, lidarcap_loss
     from train.model import LiDARCap, LiDARCapConfig
 
@@ -120,7 +120,7 @@ def main() -> None:
     from train.pointnet2 import fused_linear_supported
 
     variants = [("baseline", "cpu", False, False), ("malloc", "cpu", False, True)]
-    # Where oneDNN has no bfloat16 product, amp runs float32 (train.loop.autocast): the row
+    # Where oneDNN has no bfloat16 product, amp runs float32 (train.device.autocast): the row
     # would only repeat "malloc".
     cpu_bf16 = fused_linear_supported(torch.bfloat16)
     if cpu_bf16:

@@ -10,23 +10,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from motions.rotations_torch import axis_angle_to_matrix
 from motions.smpl_file import SMPLData
-
-
-def axis_angle_to_matrix(aa: torch.Tensor) -> torch.Tensor:
-    """Rodrigues' formula, (..., 3) → (..., 3, 3), smooth at zero."""
-    angle = torch.linalg.norm(aa, dim=-1, keepdim=True)
-    # The Taylor terms keep sin(a)/a and (1−cos a)/a² finite (and differentiable) near zero.
-    a2 = angle * angle
-    small = angle < 1e-4
-    safe = torch.where(small, torch.ones_like(angle), angle)
-    s = torch.where(small, 1 - a2 / 6, torch.sin(safe) / safe)
-    c = torch.where(small, 0.5 - a2 / 24, (1 - torch.cos(safe)) / (safe * safe))
-    x, y, z = aa.unbind(-1)
-    zero = torch.zeros_like(x)
-    K = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1).reshape(aa.shape[:-1] + (3, 3))
-    eye = torch.eye(3, dtype=aa.dtype, device=aa.device)
-    return eye + s[..., None] * K + c[..., None] * (K @ K)
 
 
 class TorchBody(nn.Module):

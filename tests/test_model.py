@@ -217,7 +217,7 @@ def test_bf16_autocast_keeps_rotations_and_body_in_float32(body):
 
 @pytest.mark.parametrize("cpu_bf16", [False, True], ids=["cpu-without-bf16", "cpu-with-bf16"])
 def test_amp_runs_bf16_where_the_cpu_has_it_else_float32_with_one_warning(body, monkeypatch, cpu_bf16):
-    from train import loop
+    from train import device as loop
     # Only the decision is forced: the bf16 products themselves run on any CPU (emulated
     # where oneDNN has none), so both branches run everywhere.
     monkeypatch.setattr(loop, "fused_linear_supported", lambda dtype: cpu_bf16)

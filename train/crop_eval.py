@@ -182,7 +182,9 @@ def evaluate_crops(checkpoint: str | Path, data: Sequence[str | Path], out: str 
     from tqdm import tqdm
 
     from motions.body import load_body_model
-    from train.loop import model_from_checkpoint, predict, resolve_device
+    from train.checkpoint import model_from_checkpoint
+    from train.device import resolve_device
+    from train.predict import predict
     from train.rotations import rotmats_to_pose
 
     model, cfg = model_from_checkpoint(checkpoint, body=body)

@@ -95,7 +95,7 @@ def collect_poses(model, ds, batch_size: int, device, amp: bool = False,
     `valid`, `distance` (F,)."""
     import torch
 
-    from train.loop import predict
+    from train.predict import predict
     from train.rotations import rotmats_to_pose
 
     rot, gt_pose, valid, dist = [], [], [], []
@@ -118,7 +118,8 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Sequence[str | Path], out:
     'skeleton' (the body's posed skeleton joints, as this project's simulator labels)."""
     from motions.body import load_body_model
     from train.windows import WindowDataset
-    from train.loop import model_from_checkpoint, resolve_device
+    from train.checkpoint import model_from_checkpoint
+    from train.device import resolve_device
     from train.metrics import evaluate_poses
 
     model, cfg = model_from_checkpoint(checkpoint)

@@ -26,7 +26,8 @@ View (`view`):
   minus the person's bearing from the sensor (the azimuth of the window's mean
   `offset`, known at test time from the points themselves), so the sensor always
   lies on the same side of the input. Targets are turned alike, and
-  `train.loop.predict` turns the outputs back (`view_yaw` in each item).
+  `train.predict` turns the outputs back (`view_yaw` in each item; both turns are
+  in `train.view`).
 `pose` in an item stays in the data's axes (augmented in training).
 
 Augmentation (training only, off by default as in the official config), in order:
@@ -53,6 +54,7 @@ from common.config import ConfigError, choice, rng
 from common.errors import InputError
 from motions.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from common.layout import NUM_POINTS, SEQ_LEN, fix_points_num, read_split, split_keys
+from train.view import bearing, turn_window
 
 # Per-frame extras the dataset uses when a split file has them.
 _EXTRAS = ("seq_id", "frame_id", "is_pad", "distance", "has_labels")
@@ -115,11 +117,6 @@ def distinct_mask(points: np.ndarray) -> np.ndarray:
     mask = np.zeros((f, p), dtype=bool)
     np.put_along_axis(mask, order, first_sorted, axis=1)
     return mask
-
-
-def rotation_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclasses.dataclass
@@ -256,7 +253,7 @@ class WindowDataset(torch.utils.data.Dataset):
             pose[:, :3] = matrix_to_axis_angle(rotmats[:, 0])
         yaw = 0.0
         if self.cfg.view == "bearing":
-            yaw = float(np.arctan2(offset[:, 1].mean(), offset[:, 0].mean()))
+            yaw = bearing(offset)
             x, rotmats, joints = self._turn(x, rotmats, joints, -yaw)
         f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))  # noqa: E731
         return {
@@ -272,16 +269,7 @@ class WindowDataset(torch.utils.data.Dataset):
 
     def _turn(self, x: np.ndarray, rotmats: np.ndarray, joints: np.ndarray,
               angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Turn a window by `angle` about the vertical through the pelvis.
-
-        That is exactly a new root orientation R·R0 with the same trans; with
-        centroid input the pivot is irrelevant (re-centred)."""
-        R = rotation_z(angle)
-        pelvis = joints[:, :1, :]
-        pivot = pelvis if self.cfg.normalize == "trans" else np.zeros_like(pelvis)
-        rotmats = rotmats.copy()
-        rotmats[:, 0] = R @ rotmats[:, 0]
-        return (x - pivot) @ R.T + pivot, rotmats, (joints - pelvis) @ R.T + pelvis
+        return turn_window(x, rotmats, joints, angle, pivot_at_pelvis=self.cfg.normalize == "trans")
 
     def _augment(self, x: np.ndarray, rotmats: np.ndarray, joints: np.ndarray,
                  rs: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

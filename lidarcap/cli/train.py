@@ -17,7 +17,8 @@ from common.config import parse_overrides
 def _run_training(args: argparse.Namespace, overrides: dict[str, Any], init_from: str | None,
                   freeze: bool) -> int:
     from train.config import load_train_config
-    from train.loop import TrainingDiverged, distributed, train
+    from train.distributed import distributed
+    from train.loop import TrainingDiverged, train
 
     cfg = load_train_config(args.config, overrides)
     try:

@@ -8,7 +8,7 @@ import torch
 from motions.body import load_body_model
 from tests.fixtures.smpl_files import stick_model
 from tests.fixtures.training import stick_body, tiny_model_config
-from train import loop
+from train.build import build_model
 from train.body_layer import SkeletonJoints
 from train.config import TrainConfig
 from train.windows import DataConfig
@@ -45,9 +45,9 @@ def test_build_model_picks_the_layer_for_the_joint_definition(tmp_path):
     np.savez(path, **stick_model(seed=1, pose_correctives=True))
     body = load_body_model(path)
     cfg = TrainConfig(data=DataConfig(train=[tmp_path / "x.hdf5"]), model=tiny_model_config(), body=str(path))
-    assert isinstance(loop.build_model(cfg).body, SkeletonJoints)
+    assert isinstance(build_model(cfg).body, SkeletonJoints)
     reg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, body_joints="regressed"))
-    model = loop.build_model(reg).eval()
+    model = build_model(reg).eval()
     with torch.no_grad():
         out = model(torch.randn(1, 16, 32, 3) * 0.3)
     pose = rotmats_to_pose(out["rotmats"][0].double()).numpy()

@@ -17,7 +17,9 @@ from lidarcap.cli import main
 from common.config import to_dict
 from common.errors import InputError
 from tests.fixtures.training import stick_body, tiny_model_config, write_synthetic_split
-from train import loop
+from train.build import build_model
+from train.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, MODEL_KEYS, RESUME_KEYS, load_checkpoint,
+                              set_rng_state)
 from train.config import TrainConfig
 from train.windows import DataConfig
 
@@ -42,8 +44,8 @@ def setup(tmp_path_factory):
     cfg_path = d / "train.yaml"
     cfg_path.write_text(yaml.safe_dump(to_dict(cfg)))
     torch.manual_seed(0)
-    payload = {"format": loop.CHECKPOINT_FORMAT, "version": loop.CHECKPOINT_VERSION, "config": to_dict(cfg),
-               "model": loop.build_model(cfg).state_dict()}
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": to_dict(cfg),
+               "model": build_model(cfg).state_dict()}
     return d, split, cfg_path, payload
 
 
@@ -101,7 +103,7 @@ def test_refusal_names_the_call(setup, tmp_path):
     path = tmp_path / "evil.pt"
     torch.save(_hostile("system-in-model", payload, tmp_path / "pwned"), path)
     with pytest.raises(InputError, match=rf"refused: loading it would call {os.system.__module__}\.system"):
-        loop.load_checkpoint(path)
+        load_checkpoint(path)
     assert not (tmp_path / "pwned").exists()
 
 
@@ -122,15 +124,15 @@ def test_mistyped_keys_and_a_resume_without_training_state(setup, tmp_path):
     path = tmp_path / "bad.pt"
     torch.save({**payload, "config": [1, 2]}, path)
     with pytest.raises(InputError, match=r"bad\.pt: checkpoint key 'config': expected dict, got list"):
-        loop.load_checkpoint(path)
+        load_checkpoint(path)
     torch.save({**payload, "model": {"w": [1.0]}}, path)
     with pytest.raises(InputError, match=r"bad\.pt: checkpoint key 'model': expected a state dict"):
-        loop.load_checkpoint(path)
+        load_checkpoint(path)
     # Enough to evaluate, not to resume a run.
     torch.save(payload, path)
-    assert loop.load_checkpoint(path)["config"] == payload["config"]
+    assert load_checkpoint(path)["config"] == payload["config"]
     with pytest.raises(InputError, match=r"bad\.pt: checkpoint key 'optimizer' is missing"):
-        loop.load_checkpoint(path, loop.MODEL_KEYS + loop.RESUME_KEYS)
+        load_checkpoint(path, MODEL_KEYS + RESUME_KEYS)
 
 
 def test_version_1_rng_states_load_and_restore_the_same_draws(setup, tmp_path):
@@ -147,11 +149,11 @@ def test_version_1_rng_states_load_and_restore_the_same_draws(setup, tmp_path):
     expected = draws()
     path = tmp_path / "v1.pt"
     torch.save({**payload, "version": 1, "rng": [state]}, path)
-    ckpt = loop.load_checkpoint(path)
+    ckpt = load_checkpoint(path)
     random.seed(0)
     np.random.seed(0)
     torch.manual_seed(0)
-    loop._set_rng_state(ckpt["rng"][0])
+    set_rng_state(ckpt["rng"][0])
     assert draws() == expected
 
 
@@ -161,8 +163,8 @@ def test_numpy_names_only_decode_plain_number_arrays(setup, tmp_path):
     arrays = [np.arange(6, dtype="<i4").reshape(2, 3), np.arange(3.0).astype(">f8"),
               np.asfortranarray(np.arange(6.0).reshape(2, 3)), np.array([True, False])]
     torch.save({**payload, "version": 1, "extra": arrays}, path)
-    for a, b in zip(arrays, loop.load_checkpoint(path)["extra"]):
+    for a, b in zip(arrays, load_checkpoint(path)["extra"]):
         assert np.array_equal(a, b.array) and b.array.dtype == a.dtype
     torch.save({**payload, "version": 1, "extra": np.array(["a"])}, path)
     with pytest.raises(InputError, match=r"refused: numpy dtype 'U1' is not a plain number type"):
-        loop.load_checkpoint(path)
+        load_checkpoint(path)

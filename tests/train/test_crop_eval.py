@@ -16,7 +16,8 @@ from lidarcap.cli import main
 from common.config import to_dict
 from tests.realdata.test_waymo import segment
 from tests.fixtures.training import stick_body, tiny_model_config
-from train import loop
+from train.build import build_model
+from train.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
 from train.config import TrainConfig
 from train.crop_eval import fit_translation, keypoint_errors, surface_scores
 from train.windows import DataConfig
@@ -136,8 +137,8 @@ def crops_and_checkpoint(tmp_path_factory):
     torch.manual_seed(0)
     cfg = TrainConfig(data=DataConfig(train=[res.path], num_points=32, normalize="centroid"),
                       model=tiny_model_config(), body=str(body_path), device="cpu", progress=False)
-    payload = {"format": loop.CHECKPOINT_FORMAT, "version": loop.CHECKPOINT_VERSION, "config": to_dict(cfg),
-               "model": loop.build_model(cfg).state_dict()}
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": to_dict(cfg),
+               "model": build_model(cfg).state_dict()}
     ckpt = d / "untrained.pt"
     torch.save(payload, ckpt)
     return d, res.path, ckpt, body

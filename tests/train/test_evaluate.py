@@ -14,7 +14,7 @@ from PIL import Image
 from lidarcap.cli import main
 from common.config import to_dict
 from tests.fixtures.training import stick_body, tiny_model_config, write_synthetic_split
-from train import loop
+from train.checkpoint import load_checkpoint, model_from_checkpoint
 from train.config import TrainConfig
 from train.windows import DataConfig, WindowDataset
 from train.evaluate import TABLE_COLUMNS
@@ -56,7 +56,7 @@ def test_evaluate_outputs_and_official_numbers(run):
 
     # Predictions are the model's own outputs on the windows, in order.
     pred = np.load(out / "predictions.npz")
-    model, cfg = loop.model_from_checkpoint(d / "pre" / "best.pt")
+    model, cfg = model_from_checkpoint(d / "pre" / "best.pt")
     ds = WindowDataset([test], cfg.data)
     with torch.no_grad():
         direct = model(torch.stack([ds[i]["points"] for i in range(len(ds))]))["rotmats"]
@@ -86,7 +86,7 @@ def test_finetune_cli(run):
     rc = main(["finetune", "--from", str(d / "pre" / "last.pt"), "--config", str(cfg_path), "--freeze-encoder",
                "--fraction", "0.5", "--set", f"checkpoint_dir={d / 'ft'}"])
     assert rc == 0
-    ck = loop.load_checkpoint(d / "ft" / "last.pt")
+    ck = load_checkpoint(d / "ft" / "last.pt")
     assert ck["config"]["data"]["fraction"] == 0.5 and ck["frozen"]
     assert ck["history"][0]["train_windows"] == 2   # one of the two 2-window sequences
 

@@ -1,4 +1,5 @@
-"""train.loop: atomic checkpoints, exact resume, NaN stop, fine-tuning, DDP (2 gloo processes)."""
+"""train.loop with train.checkpoint and train.distributed: atomic checkpoints, exact resume, NaN stop,
+fine-tuning, DDP (2 gloo processes)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,10 @@ from torch import nn
 
 from common.errors import InputError
 from tests.fixtures.training import stick_body, tiny_model_config, write_synthetic_split
-from train import loop
+from train import checkpoint, loop, run_log
+from train.build import build_model
+from train.checkpoint import load_checkpoint
+from train.distributed import distributed
 from train.config import TrainConfig
 from train.windows import AugmentConfig, DataConfig
 from train.rotations import rot6d_to_matrix
@@ -59,8 +63,8 @@ def test_resume_continues_exactly(splits, tmp_path, monkeypatch):
     # Epoch 1 is saved as this code did before version 2; epoch 2 resumes from that and
     # saves version 2; epoch 3 resumes from version 2.
     with monkeypatch.context() as m:
-        m.setattr(loop, "CHECKPOINT_VERSION", 1)
-        m.setattr(loop, "_rng_state", _version_1_rng_state)
+        m.setattr(checkpoint, "CHECKPOINT_VERSION", 1)
+        m.setattr(checkpoint, "_rng_state", _version_1_rng_state)
         part = loop.train(_cfg(splits, tmp_path / "part", epochs=1))
     assert part.epochs_done == 1
     # numpy 1 spells the first 'numpy.core.multiarray._reconstruct'.
@@ -72,8 +76,8 @@ def test_resume_continues_exactly(splits, tmp_path, monkeypatch):
     assert torch.serialization.get_unsafe_globals_in_checkpoint(last) == []
     assert torch.load(last, weights_only=True)["version"] == 2
     resumed = loop.train(_cfg(splits, tmp_path / "part", epochs=3), resume=True)
-    a = loop.load_checkpoint(tmp_path / "full" / "last.pt")
-    b = loop.load_checkpoint(last)
+    a = load_checkpoint(tmp_path / "full" / "last.pt")
+    b = load_checkpoint(last)
     assert a["epoch"] == b["epoch"] == 3 and resumed.epochs_done == 3
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
@@ -107,7 +111,7 @@ def test_checkpoint_write_is_atomic(splits, tmp_path, monkeypatch):
         loop.train(_cfg(splits, tmp_path, epochs=2), resume=True)
     monkeypatch.undo()
     assert (tmp_path / "last.pt").read_bytes() == before
-    assert loop.load_checkpoint(tmp_path / "last.pt")["epoch"] == 1
+    assert load_checkpoint(tmp_path / "last.pt")["epoch"] == 1
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]
 
 
@@ -124,12 +128,12 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(splits, tmp_path):
 
     with pytest.raises(loop.TrainingDiverged, match=r"epoch 2, step 2.*nan.*last good checkpoint"):
         loop.train(_no_val(_cfg(splits, tmp_path)), loss_fn=poisoned)
-    ckpt = loop.load_checkpoint(tmp_path / "last.pt")
+    ckpt = load_checkpoint(tmp_path / "last.pt")
     assert ckpt["epoch"] == 1 and len(ckpt["history"]) == 1
     assert all(torch.isfinite(v).all() for v in ckpt["model"].values() if v.is_floating_point())
     # The kept checkpoint is the state after epoch 1, identical to a clean 1-epoch run.
     clean = loop.train(_no_val(_cfg(splits, tmp_path / "clean", epochs=1)))
-    ref = loop.load_checkpoint(tmp_path / "clean" / "last.pt")
+    ref = load_checkpoint(tmp_path / "clean" / "last.pt")
     assert clean.epochs_done == 1
     for k, v in ref["model"].items():
         assert torch.equal(v, ckpt["model"][k]), k
@@ -137,11 +141,11 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(splits, tmp_path):
 
 def test_finetune_freezes_encoder_and_thins_labels(splits, tmp_path):
     loop.train(_cfg(splits, tmp_path / "pre", epochs=1))
-    pre = loop.load_checkpoint(tmp_path / "pre" / "last.pt")["model"]
+    pre = load_checkpoint(tmp_path / "pre" / "last.pt")["model"]
     cfg = _cfg(splits, tmp_path / "ft", epochs=1)
     cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, fraction=0.34))
     res = loop.train(cfg, init_from=tmp_path / "pre" / "last.pt", freeze=True)
-    ft = loop.load_checkpoint(tmp_path / "ft" / "last.pt")
+    ft = load_checkpoint(tmp_path / "ft" / "last.pt")
     enc = [k for k in pre if k.startswith("encoder.")]
     assert enc and all(torch.equal(pre[k], ft["model"][k]) for k in enc)  # incl. BatchNorm statistics
     others = [k for k in pre if not k.startswith("encoder.") and pre[k].is_floating_point()]
@@ -191,9 +195,10 @@ def _ddp_worker(rank: int, world: int, port: int, jobs: list[tuple[TrainConfig, 
             raise AssertionError("a rank other than 0 wrote a file")
         loop.save_checkpoint = refuse
         loop.write_text = refuse
-    with loop.distributed("cpu"):
+        run_log.write_text = refuse
+    with distributed("cpu"):
         for j, (cfg, stand_in) in enumerate(jobs):
-            res = loop.train(cfg, model_factory=StandIn if stand_in else loop.build_model)
+            res = loop.train(cfg, model_factory=StandIn if stand_in else build_model)
             torch.save(res.model.state_dict(), f"{out}/job{j}_rank{rank}.pt")
 
 
@@ -221,7 +226,7 @@ def test_ddp_two_processes_match_one_process_on_the_global_batch(ddp_runs, tmp_p
     torch.manual_seed(base.seed)
     init = StandIn(base).state_dict()
     a = single.model.state_dict()
-    b = loop.load_checkpoint(d / "stand_in" / "last.pt")
+    b = load_checkpoint(d / "stand_in" / "last.pt")
     for k, v in a.items():
         torch.testing.assert_close(b["model"][k], v, rtol=1e-5, atol=1e-6, msg=k)
         torch.testing.assert_close(states[0][1][k], v, rtol=1e-5, atol=1e-6, msg=k)
@@ -234,6 +239,6 @@ def test_ddp_two_processes_match_one_process_on_the_global_batch(ddp_runs, tmp_p
 
 def test_ddp_real_model_keeps_replicas_identical(ddp_runs):
     d, _, states = ddp_runs
-    saved = loop.load_checkpoint(d / "real" / "last.pt")["model"]
+    saved = load_checkpoint(d / "real" / "last.pt")["model"]
     for k, v in saved.items():
         assert torch.equal(states[1][0][k], v) and torch.equal(states[1][1][k], v), k

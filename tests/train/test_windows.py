@@ -298,7 +298,7 @@ def test_predict_turns_outputs_back_to_data_axes(body_split):
     targets in the data's axes."""
     import torch
 
-    from train.loop import predict
+    from train.predict import predict
 
     _, path = body_split
     plain = WindowDataset([path], DataConfig(), train=False)
