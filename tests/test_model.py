@@ -217,11 +217,11 @@ def test_bf16_autocast_keeps_rotations_and_body_in_float32(body):
 
 @pytest.mark.parametrize("cpu_bf16", [False, True], ids=["cpu-without-bf16", "cpu-with-bf16"])
 def test_amp_runs_bf16_where_the_cpu_has_it_else_float32_with_one_warning(body, monkeypatch, cpu_bf16):
-    from train import device as loop
+    from train import device as train_device
     # Only the decision is forced: the bf16 products themselves run on any CPU (emulated
     # where oneDNN has none), so both branches run everywhere.
-    monkeypatch.setattr(loop, "fused_linear_supported", lambda dtype: cpu_bf16)
-    loop._warn_cpu_amp_off.cache_clear()
+    monkeypatch.setattr(train_device, "fused_linear_supported", lambda dtype: cpu_bf16)
+    train_device._warn_cpu_amp_off.cache_clear()
     torch.manual_seed(0)
     model = _tiny(body).eval()
     pts = _batch(body)["points"]
@@ -232,9 +232,9 @@ def test_amp_runs_bf16_where_the_cpu_has_it_else_float32_with_one_warning(body, 
             warnings.simplefilter("always")
             outs = []
             for _ in range(2):
-                with loop.autocast(cpu, True):
+                with train_device.autocast(cpu, True):
                     outs.append(model(pts))
-    loop._warn_cpu_amp_off.cache_clear()
+    train_device._warn_cpu_amp_off.cache_clear()
     said = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
     if cpu_bf16:
         assert said == [] and outs[0]["joints_stage1"].dtype == torch.bfloat16
