@@ -194,29 +194,27 @@ def _label_from_fields(f: list[str], path: Path, lineno: int, frame: int = -1,
 def read_object_labels(path: str | Path) -> list[KittiLabel]:
     """`label_2/NNNNNN.txt`: 15 fields per row (16 with a score)."""
     path = Path(path)
-    labels = []
+    return [_label_from_fields(f, path, lineno) for lineno, f in _label_rows(path, 15, "object")]
+
+
+def _label_rows(path: Path, fields: int, kind: str) -> Iterator[tuple[int, list[str]]]:
+    """(line number, fields) of each non-blank row, which must hold `fields` fields (one more
+    with a score)."""
     for lineno, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
         f = line.split()
         if not f:
             continue
-        if len(f) not in (15, 16):
-            raise InputError(f"{path}:{lineno}: expected 15 fields (16 with score) per object label, "
-                             f"got {len(f)}")
-        labels.append(_label_from_fields(f, path, lineno))
-    return labels
+        if len(f) not in (fields, fields + 1):
+            raise InputError(f"{path}:{lineno}: expected {fields} fields ({fields + 1} with score) per "
+                             f"{kind} label, got {len(f)}")
+        yield lineno, f
 
 
 def read_tracking_labels(path: str | Path) -> list[KittiLabel]:
     """`label_02/SSSS.txt`: `frame track_id` + the 15 object fields (a score makes 18)."""
     path = Path(path)
     labels = []
-    for lineno, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
-        f = line.split()
-        if not f:
-            continue
-        if len(f) not in (17, 18):
-            raise InputError(f"{path}:{lineno}: expected 17 fields (18 with score) per tracking label, "
-                             f"got {len(f)}")
+    for lineno, f in _label_rows(path, 17, "tracking"):
         try:
             frame, track_id = int(f[0]), int(f[1])
         except ValueError:

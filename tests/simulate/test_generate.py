@@ -215,24 +215,29 @@ def test_summary_and_pictures(single_run):
     assert sum(r["frames"] for r in rows) == 40
 
 
-def test_resume_after_an_interruption_is_byte_identical(single_run, assets, tmp_path, monkeypatch):
-    ref, cfg, _ = single_run
-    out = tmp_path / "out"
+def interrupt_second_sequence(monkeypatch) -> None:
+    """Make the run stop as a Ctrl-C would, when its second sequence starts."""
     real = run.simulate_sequence
     calls = []
 
-    def flaky(ctx, plan):
+    def interrupted(ctx, plan):
         calls.append(plan.index)
         if len(calls) == 2:
             raise KeyboardInterrupt
         return real(ctx, plan)
-    monkeypatch.setattr(run, "simulate_sequence", flaky)
+    monkeypatch.setattr(run, "simulate_sequence", interrupted)
+
+
+def test_resume_after_an_interruption_is_byte_identical(single_run, assets, tmp_path, monkeypatch):
+    ref, cfg, _ = single_run
+    out = tmp_path / "out"
+    interrupt_second_sequence(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         generate(cfg, out, progress=False)
     assert not (out / "lidarcap_train.hdf5").exists()
     with pytest.raises(InputError, match="--resume"):
         generate(cfg, out, progress=False)
-    monkeypatch.setattr(run, "simulate_sequence", real)
+    monkeypatch.undo()
     generate(cfg, out, resume=True, progress=False)
     assert _files(out) == _files(ref)
     # A different config cannot resume this directory.

@@ -21,7 +21,7 @@ from simulate import memory, run
 from simulate.assembly import merge
 from simulate.chunks import chunk_path
 from simulate.run import generate
-from tests.simulate.test_generate import _cfg, _files, assets  # noqa: F401  (assets is a fixture)
+from tests.simulate.test_generate import _cfg, _files, assets, interrupt_second_sequence  # noqa: F401  (assets is a fixture)
 
 ROOT = Path(__file__).resolve().parents[2]
 # Two train sequences and one test sequence of 8 frames; no pictures (matplotlib is slow).
@@ -205,15 +205,7 @@ def test_a_full_disk_is_one_line_and_resume_gives_the_same_bytes(assets, referen
 def test_resume_sweeps_the_temporaries_of_a_killed_run(assets, reference, tmp_path, monkeypatch):
     cfg = _small(assets)
     out = tmp_path / "out"
-    real = run.simulate_sequence
-    calls = []
-
-    def killed(ctx, plan):
-        calls.append(plan.index)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(ctx, plan)
-    monkeypatch.setattr(run, "simulate_sequence", killed)
+    interrupt_second_sequence(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         generate(cfg, out, progress=False)
     monkeypatch.undo()
