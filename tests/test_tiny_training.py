@@ -39,7 +39,7 @@ def test_tiny_config_learns(tmp_path):
     test = write_synthetic_split(tmp_path / "test.hdf5", body, n_seq=8, seed=12, frames=(40, 80),
                                  kinds=KINDS, facing_spread_deg=90.0, first_seq_id=1000)
     cfg = load_train_config(ROOT / "configs" / "train" / "tiny.yaml", {
-        "data.train": [str(train)], "data.val": [], "body": "free",
+        "data.train": [str(train)], "data.val": [], "best_on": "val_loss", "body": "free",
         "checkpoint_dir": str(tmp_path / "run"), "progress": False})
     result = loop.train(cfg)
     hist = [r["train_loss"] for r in result.history]

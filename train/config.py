@@ -62,6 +62,10 @@ class TrainConfig:
     def validate(self) -> None:
         if not self.data.train:
             raise ConfigError("key 'data.train': expected at least one training split file")
+        if self.best_on == "val_mpjpe" and not self.data.val:
+            # Without validation files the best checkpoint is picked by training loss.
+            raise ConfigError("key 'best_on': val_mpjpe needs validation files in 'data.val'; "
+                              "without them the best checkpoint is picked by training loss (set best_on: val_loss)")
 
 
 # Settings that may change between a run and its resumption without changing results.

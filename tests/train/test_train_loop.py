@@ -242,3 +242,15 @@ def test_ddp_real_model_keeps_replicas_identical(ddp_runs):
     saved = load_checkpoint(d / "real" / "last.pt")["model"]
     for k, v in saved.items():
         assert torch.equal(states[1][0][k], v) and torch.equal(states[1][1][k], v), k
+
+
+def test_best_on_val_mpjpe_needs_validation_files(splits):
+    from common.config import ConfigError, from_dict, to_dict
+
+    cfg = to_dict(_cfg(splits, pathlib.Path("unused")))
+    cfg["best_on"] = "val_mpjpe"
+    cfg["data"]["val"] = []
+    with pytest.raises(ConfigError, match="'best_on'.*data.val"):
+        from_dict(TrainConfig, cfg)
+    cfg["data"]["val"] = cfg["data"]["train"]
+    assert from_dict(TrainConfig, cfg).best_on == "val_mpjpe"
