@@ -16,10 +16,10 @@ demo: $(STAMP)
 	$(VENV)/bin/lidarcap run --config configs/pipeline/demo.yaml
 
 # Two pytest workers with one torch/OpenMP thread each: the two cores stay busy without
-# threads waiting on each other. Whole files go to a worker (module fixtures built once);
-# tests/conftest.py puts the files with slow tests first.
+# threads waiting on each other. Whole files go to a worker (module fixtures built once), in
+# the order tests/conftest.py sets (longest first), not xdist's most-tests-first.
 test: $(STAMP)
-	OMP_NUM_THREADS=1 $(VENV)/bin/python -m pytest -q -n 2 --dist loadfile
+	OMP_NUM_THREADS=1 $(VENV)/bin/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/body_bench.py
