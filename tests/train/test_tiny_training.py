@@ -30,7 +30,7 @@ from train.windows import WindowDataset
 from train.evaluate import evaluate_checkpoint
 from train.losses import lidarcap_loss
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KINDS = tuple(k for k in list_kinds() if not k.startswith("cmu:"))
 
 
