@@ -1,7 +1,7 @@
 """configs/train/tiny.yaml learns: held-out loss and MPJPE fall well below a mean-pose baseline.
 
-The network is tiny.yaml's with the encoder's shared MLPs at half width (same sampling,
-biGRU and ST-GCN), which keeps the margin at 40 % less compute per step (see NARROW_ENCODER).
+The run is tiny.yaml's with the encoder's shared MLPs at half width (same sampling,
+biGRU and ST-GCN: 43 % less compute per step) and a shorter, faster schedule (see FASTER).
 
 The data are built here with the layout writer: the free body plays clips of the
 built-in motion library (random kinds, styles and speeds) at 12-28 m, starting to
@@ -34,14 +34,15 @@ ROOT = Path(__file__).resolve().parents[2]
 KINDS = tuple(k for k in list_kinds() if not k.startswith("cmu:"))
 
 
-# Held-out MPJPE / baseline measured with this encoder: 0.57 and 0.59 (seeds 0 and 1),
-# 0.58 at full width. Cheaper runs lost the margin: 32 epochs 0.68; two thirds of the
-# frames per sequence 0.67; a half-width ST-GCN as well 0.60; lr 3e-3 for 28 epochs 0.70
-# or 0.57 by seed (the lr has not come down yet, so the end point is noisy).
-NARROW_ENCODER = {"model.sa1.mlp": [16, 16, 32], "model.sa2.mlp": [32, 32, 64], "model.global_mlp": [64, 128]}
+# Held-out MPJPE / baseline: 0.55 and 0.52 (seeds 0 and 1); tiny.yaml as shipped (50 epochs
+# at lr 1.5e-3, plateau factor 0.7) 0.58, with this encoder 0.57 and 0.59. The lr must come
+# down by the end: factor 0.7 over 36 epochs gave 0.52 or 0.64 by seed, 28 epochs 0.70 or
+# 0.57. Less data lost the margin too (two thirds of the frames per sequence: 0.67).
+FASTER = {"model.sa1.mlp": [16, 16, 32], "model.sa2.mlp": [32, 32, 64], "model.global_mlp": [64, 128],
+          "optim.lr": 3e-3, "optim.plateau_factor": 0.5, "epochs": 36}
 
 
-@pytest.mark.slow(seconds=330)
+@pytest.mark.slow(seconds=270)
 def test_tiny_config_learns(tmp_path):
     body = load_body_model("free")
     train = write_synthetic_split(tmp_path / "train.hdf5", body, n_seq=40, seed=11, frames=(40, 80),
@@ -50,7 +51,7 @@ def test_tiny_config_learns(tmp_path):
                                  kinds=KINDS, facing_spread_deg=90.0, first_seq_id=1000)
     cfg = load_train_config(ROOT / "configs" / "train" / "tiny.yaml", {
         "data.train": [str(train)], "data.val": [], "best_on": "val_loss", "body": "free",
-        "checkpoint_dir": str(tmp_path / "run"), "progress": False, **NARROW_ENCODER})
+        "checkpoint_dir": str(tmp_path / "run"), "progress": False, **FASTER})
     result = loop.train(cfg)
     hist = [r["train_loss"] for r in result.history]
     assert min(hist[-5:]) < 0.35 * hist[0]
@@ -80,7 +81,7 @@ def test_tiny_config_learns(tmp_path):
         mj = mean_joints - mean_joints[:1]
         base_err += float((gt - mj).norm(dim=-1).mean(-1).sum())
         n_frames += len(gt)
-    assert model_loss < 0.6 * base_loss   # measured 0.46; rotation twists stay hard to see
+    assert model_loss < 0.6 * base_loss   # measured 0.47; rotation twists stay hard to see
 
     report = evaluate_checkpoint(tmp_path / "run" / "last.pt", [test], tmp_path / "eval", progress=False)
     ours = report.metrics["unpadded"]["mpjpe"]
@@ -91,6 +92,6 @@ def test_tiny_config_learns(tmp_path):
     base_plain = 1000 * base_err / n_frames
     print(f"held-out MPJPE {ours:.1f} mm; mean pose {base_official:.1f} mm (protocol), "
           f"mean joints {base_plain:.1f} mm; loss {model_loss / len(te):.4f} vs {base_loss / len(te):.4f}")
-    # Measured 0.57 (89 vs 156 mm).
+    # Measured 0.55 (86 vs 156 mm).
     assert ours < 0.65 * min(base_official, base_plain)
     assert report.metrics["unpadded"]["pck_0.5"] > 0.8
