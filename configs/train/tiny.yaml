@@ -1,7 +1,7 @@
 # A small LiDARCap that trains on two CPU cores in a few minutes and clearly learns
 # (held-out MPJPE about half the view-aware mean-pose baseline after 50 epochs of ~170
-# windows; tests/train/test_tiny_training.py checks it with the encoder MLPs at half
-# width, 0.57x the baseline). Same architecture as the paper, narrower: 64 points per
+# windows; tests/train/test_tiny_training.py checks a cheaper variant, the encoder MLPs at
+# half width for 36 epochs: 0.55x the baseline). Same architecture as the paper, narrower: 64 points per
 # frame, 32/16 centres with 8 neighbours, a 256-d frame feature, a 128-unit biGRU and
 # ST-GCN blocks of 64/32/32 channels. A higher lr with a faster plateau decay
 # (factor 0.7, threshold 2 %) settles it within the short run.
