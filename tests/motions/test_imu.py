@@ -8,10 +8,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from common.errors import InputError
-from motions.body import load_body_model
 from motions.imu import joint_derivatives, sensor_trajectory, synthesize_imu
-from motions.mjcf import GRAVITY, IMU_NAMES, build_humanoid
-from tests.fixtures.tube_body import tube_model
+from motions.mjcf import GRAVITY, IMU_NAMES
 
 CIRCLE_XML = """<mujoco><option gravity="0 0 -9.81"/><worldbody><body name="b"><freejoint/>
 <geom type="sphere" size="0.1"/><site name="s"/></body></worldbody>
@@ -47,18 +45,6 @@ def test_circle_with_finite_differences():
     np.testing.assert_allclose(out[1:-1], np.broadcast_to(CIRCLE_EXPECTED, out[1:-1].shape), atol=1e-3)
     # The end frames use one-sided differences: still right for the gyro, first order for the rest.
     np.testing.assert_allclose(out[[0, -1], 5], OMEGA, atol=1e-9)
-
-
-@pytest.fixture(scope="module")
-def body(tmp_path_factory):
-    path = tmp_path_factory.mktemp("tube") / "tube.npz"
-    np.savez(path, **tube_model())
-    return load_body_model(path)
-
-
-@pytest.fixture(scope="module")
-def humanoid(body):
-    return build_humanoid(body)
 
 
 def smooth_clip(fps: float, seconds: float = 1.0, seed: int = 0) -> dict:

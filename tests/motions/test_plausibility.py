@@ -9,27 +9,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from common.config import ConfigError, from_dict
-from motions.body import load_body_model
 from motions.clips import MotionClip
-from motions.mjcf import build_humanoid
 from motions.plausibility import PlausibilityConfig, plausibility_report, swing_twist_degrees
 from tests.fixtures.tube_body import tube_model
 
 FPS = 30.0
 J = {"left_hip": 1, "right_hip": 2, "left_knee": 4, "spine3": 9, "left_shoulder": 16, "right_shoulder": 17,
      "left_elbow": 18, "right_elbow": 19}
-
-
-@pytest.fixture(scope="module")
-def body(tmp_path_factory):
-    path = tmp_path_factory.mktemp("tube") / "tube.npz"
-    np.savez(path, **tube_model())
-    return load_body_model(path)
-
-
-@pytest.fixture(scope="module")
-def humanoid(body):
-    return build_humanoid(body)
 
 
 def set_joint(pose: np.ndarray, joint: str, rotvec) -> None:
