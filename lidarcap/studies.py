@@ -5,7 +5,8 @@
   never seen in training) and all sensors ("mixture, all"); docs/studies.md;
 - distance: points and error against distance (the paper's distance figure);
 - fraction: scratch against pretrain + fine-tune at several label fractions (a curve);
-- ablation: model/loss variants by config overrides (the paper's Tables 2–3).
+- ablation: model/loss variants by config overrides (the paper's Tables 2–3), optionally
+  over model sizes, shares of the training data and seeds (a scaling study).
 
 Each study loads and checks every stage config it names before its first stage runs.
 Its trainings and evaluations that do not depend on each other go to `Runner.each`, so
@@ -98,18 +99,36 @@ class AblationStudyConfig:
     name: str = "ablation"
     out: Path = Path("runs/study-ablation")
     data: DomainConfig = field(default_factory=lambda: DomainConfig(simulate=Path("configs/simulate/quick.yaml")))
-    train: Path = Path("configs/train/tiny.yaml")
+    # One training config, or model sizes: label -> training config (a scaling study).
+    train: Path | dict[str, Path] = Path("configs/train/tiny.yaml")
     # Dotted train-config overrides of every variant, under the variant's own.
     train_overrides: dict[str, Any] = field(default_factory=dict)
-    # Row label → dotted train-config overrides (e.g. {model.temporal: gru_only}).
+    # Row label -> dotted train-config overrides (e.g. {model.temporal: gru_only}). The first
+    # is the reference whose rank the report states (the paper's full model).
     variants: dict[str, dict[str, Any]] = field(default_factory=lambda: {"P++ / ST-GCN (full)": {}})
+    # The data-size axis: shares of the training sequences (data.fraction_unit) per cell.
+    fractions: list[float] = field(default_factory=lambda: [1.0], metadata=rng(0.0, 1.0, lo_open=True))
+    # Training seeds of every cell (each replaces the config's `seed`, which also draws a
+    # fraction's sequences); empty: the config's own seed, one run per cell.
+    seeds: list[int] = field(default_factory=list, metadata=rng(0))
     progress: bool = True
     workers: int = field(default=1, metadata=rng(1, 256))   # simulation processes
 
     def validate(self) -> None:
         if not self.variants:
             raise ConfigError("key 'variants': expected at least one variant")
+        if isinstance(self.train, dict) and not self.train:
+            raise ConfigError("key 'train': expected a training config or at least one model size")
+        for key, values in (("fractions", self.fractions), ("seeds", self.seeds)):
+            if len(set(values)) != len(values):
+                raise ConfigError(f"key '{key}': expected distinct values, got {values}")
+        if not self.fractions:
+            raise ConfigError("key 'fractions': expected at least one share of the training data")
         check_workers(self.workers, self.data)
+
+    def models(self) -> dict[str, Path]:
+        """Model-size label -> training config ('' for a single config)."""
+        return dict(self.train) if isinstance(self.train, dict) else {"": self.train}
 
 
 STUDIES = {"sensors": SensorStudyConfig, "distance": DistanceStudyConfig,
@@ -319,21 +338,159 @@ def run_fraction(cfg: FractionStudyConfig, executor: RayExecutor | None = None) 
     return _write_report(folder, f"Label fraction: {cfg.name}", rows + ["", "![fraction](fraction.png)"])
 
 
+ABLATION_METRICS = (("mpjpe", "MPJPE (mm)"), ("pa_mpjpe", "PA-MPJPE (mm)"), ("accel", "Accel (mm/f²)"))
+
+
+def _ablation_cell_name(cfg: AblationStudyConfig, label: str, model: str, fraction: float,
+                        seed: int | None) -> str:
+    """A cell's stage name: the variant, plus each axis the study sweeps."""
+    parts = [f"variant-{_slug(label)}"] + ([_slug(model)] if model else [])
+    parts += [f"f{fraction:g}"] if cfg.fractions != [1.0] else []
+    return "-".join(parts + ([f"s{seed}"] if seed is not None else []))
+
+
+def _mean_sd(values: list[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (0 for one value)."""
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+
 def run_ablation(cfg: AblationStudyConfig, executor: RayExecutor | None = None) -> Path:
+    """Variants x model sizes x data sizes x seeds. One cell (one model, all the data, one
+    seed) gives the paper-style table; a grid adds mean +- sd over seeds, where the first
+    variant's rank holds or flips, and MPJPE against training windows per variant."""
     from train.evaluate import markdown_table
 
+    started = time.perf_counter()
     sim = load_domain("data", cfg.data)
-    variants = {label: train_config(f"variants.{label}", cfg.train, {**cfg.train_overrides, **overrides})
-                for label, overrides in cfg.variants.items()}
+    seeds: list[int | None] = list(cfg.seeds) or [None]
+    cells = []   # (model, fraction, seed, label, train config)
+    for model, path in cfg.models().items():
+        where = f"train.{model}" if model else "train"
+        for label, overrides in cfg.variants.items():
+            for seed in seeds:
+                over = {**cfg.train_overrides, **overrides, **({"seed": seed} if seed is not None else {})}
+                train = train_config(f"{where}, variants.{label}", path, over)
+                cells += [(model, f, seed, label, train) for f in cfg.fractions]
     runner = Runner(cfg.out, cfg.progress, workers=cfg.workers, executor=executor)
     data = domain_data(runner, "data", cfg.data, sim)
-    models = runner.each([partial(runner.train, f"variant-{_slug(label)}", train, data)
-                          for label, train in variants.items()])
-    evals = runner.each([partial(runner.evaluate, m["name"], m, data) for m in models])
-    rows = [(label, ev["unpadded"]) for label, ev in zip(variants, evals)]
+    models = runner.each([partial(runner.train, _ablation_cell_name(cfg, label, m, f, seed), train, data,
+                                  fraction=f) for m, f, seed, label, train in cells])
+    evals = runner.each([partial(runner.evaluate, t["name"], t, data) for t in models])
     folder = Path(cfg.out) / "report"
-    write_json(folder / "ablation.json", {label: m for label, m in rows})
-    return _write_report(folder, f"Ablations: {cfg.name}", [markdown_table(rows)])
+    if len(cells) == len(cfg.variants):
+        rows = [(label, ev["unpadded"]) for (_, _, _, label, _), ev in zip(cells, evals)]
+        write_json(folder / "ablation.json", {label: m for label, m in rows})
+        return _write_report(folder, f"Ablations: {cfg.name}", [markdown_table(rows), *_rank_lines(
+            cfg, {label: [m] for label, m in rows})])
+    return _ablation_grid_report(cfg, cells, models, evals, data, folder, runner, started)
+
+
+def _rank_lines(cfg: AblationStudyConfig, metrics: dict[str, list[dict]]) -> list[str]:
+    """Whether the first variant has the lowest mean of each metric, said plainly."""
+    if len(metrics) < 2:
+        return []
+    first = next(iter(cfg.variants))
+    lost = []
+    for key, head in ABLATION_METRICS:
+        means = {label: float(np.mean([m[key] for m in ms])) for label, ms in metrics.items()}
+        best = min(means, key=means.get)
+        if best != first:
+            lost.append(f"{head.split(' (')[0]} ({best}: {means[best]:.1f} against {means[first]:.1f})")
+    if not lost:
+        return ["", f"'{first}' has the lowest MPJPE, PA-MPJPE and Accel of the variants: the paper's "
+                    f"ordering (Tables 2-3) holds here."]
+    return ["", f"**The paper's ordering does not hold here**: '{first}' is not the best variant on "
+                + "; ".join(lost) + ". These ablations at this model and data size are not the paper's "
+                "(docs/studies.md, 'The ablation ordering')."]
+
+
+def _ablation_grid_report(cfg, cells, models, evals, data, folder: Path, runner: Runner, started: float) -> Path:
+    from lidarcap import report
+
+    first = next(iter(cfg.variants))
+    # (model, fraction) -> label -> per-seed metrics; training windows and seconds per cell.
+    grid: dict[tuple[str, float], dict[str, list[dict]]] = {}
+    windows: dict[tuple[str, float], int] = {}
+    seconds: dict[str, float] = {}
+    for (model, f, seed, label, _), trained, ev in zip(cells, models, evals):
+        grid.setdefault((model, f), {}).setdefault(label, []).append(ev["unpadded"])
+        windows[(model, f)] = int(trained["history"][0]["train_windows"])
+        seconds[model] = seconds.get(model, 0.0) + float(trained.get("seconds", 0.0))
+    model_names = list(cfg.models())
+    baseline = _mean_pose_mpjpe("mean-pose", data, cells[0][4])
+    lines = [f"Variants x model sizes x training data x seeds ({len(cfg.seeds) or 1} per cell): mean +- sample "
+             f"sd over seeds, unpadded test frames; a seed also draws which training sequences a share "
+             f"keeps. The mean-pose baseline: {baseline:.1f} mm MPJPE."]
+    summary = []
+    for model in model_names:
+        lines += ["", f"## Model: {model or 'the training config'}", "",
+                  "| windows | variant | " + " | ".join(h for _, h in ABLATION_METRICS) + " | MPJPE per seed |",
+                  "|---:|---|" + "---:|" * (len(ABLATION_METRICS) + 1)]
+        for f in cfg.fractions:
+            cell = grid[(model, f)]
+            for label, ms in cell.items():
+                stats = [_mean_sd([m[k] for m in ms]) for k, _ in ABLATION_METRICS]
+                lines.append(f"| {windows[(model, f)]} | {label} | " + " | ".join(
+                    f"{mu:.1f} ± {sd:.1f}" for mu, sd in stats) + " | " + ", ".join(
+                    f"{m['mpjpe']:.1f}" for m in ms) + " |")
+            ranks = {}
+            for key, _ in ABLATION_METRICS:
+                means = {label: float(np.mean([m[key] for m in ms])) for label, ms in cell.items()}
+                order = sorted(means, key=means.get)
+                ranks[key] = {"rank": order.index(first) + 1, "best": order[0],
+                              "gap_to_best_other": means[first] - min(v for k, v in means.items() if k != first)
+                              if len(means) > 1 else 0.0}
+            summary.append({"model": model, "fraction": f, "windows": windows[(model, f)], "ranks": ranks})
+        lines += ["", f"Training time of this model's cells: {seconds[model] / 60:.1f} min (one core each)."]
+    lines += ["", "## Where the ordering holds", "",
+              f"Rank of '{first}' among the {len(cfg.variants)} variants (1 = best) by the seed mean, and its "
+              f"gap to the best other variant (mm, negative = ahead).", "",
+              "| model | windows | " + " | ".join(h for _, h in ABLATION_METRICS) + " |",
+              "|---|---:|" + "---:|" * len(ABLATION_METRICS)]
+    lines += [f"| {s['model'] or '-'} | {s['windows']} | " + " | ".join(
+        f"{s['ranks'][k]['rank']} ({s['ranks'][k]['gap_to_best_other']:+.1f})" for k, _ in ABLATION_METRICS) + " |"
+              for s in summary]
+    largest = {m: grid[(m, max(cfg.fractions))] for m in model_names}
+    for m in model_names:
+        lines += [f"", f"At the most data, model {m or '-'}:"] + _rank_lines(cfg, largest[m])[1:]
+    _ablation_plot(cfg, model_names, grid, windows, baseline, folder / "ablation_scaling.png", report)
+    lines += ["", "![scaling](ablation_scaling.png)", "",
+              f"Stages {sum(runner.timings.values()) / 60:.1f} min (cached ones count the time they took "
+              f"when run); this run {(time.perf_counter() - started) / 60:.1f} min."]
+    write_json(folder / "ablation.json", {
+        "variants": list(cfg.variants), "models": model_names, "fractions": cfg.fractions, "seeds": cfg.seeds,
+        "mean_pose_mpjpe": baseline, "summary": summary, "train_seconds": seconds,
+        "cells": [{"model": m, "fraction": f, "seed": seed, "variant": label, "windows": windows[(m, f)],
+                   "metrics": ev["unpadded"]} for (m, f, seed, label, _), ev in zip(cells, evals)]})
+    return _write_report(folder, f"Ablations at scale: {cfg.name}", lines)
+
+
+def _ablation_plot(cfg, model_names, grid, windows, baseline: float, path: Path, report) -> None:
+    """Each metric (rows) against training windows per variant, a column per model size."""
+    fig, axes = report.plt.subplots(len(ABLATION_METRICS), len(model_names), squeeze=False, sharex=True,
+                                    figsize=(4.6 * len(model_names), 3.0 * len(ABLATION_METRICS)))
+    for j, model in enumerate(model_names):
+        x = [windows[(model, f)] for f in cfg.fractions]
+        for i, (key, head) in enumerate(ABLATION_METRICS):
+            ax = axes[i, j]
+            for label in cfg.variants:
+                stats = [_mean_sd([m[key] for m in grid[(model, f)][label]]) for f in cfg.fractions]
+                ax.errorbar(x, [mu for mu, _ in stats], yerr=[sd for _, sd in stats], marker="o", capsize=3,
+                            label=label)
+            if key == "mpjpe":
+                report.reference_lines(ax, {f"mean-pose baseline ({baseline:.0f} mm)": baseline})
+            ax.set_xscale("log")
+            ax.xaxis.set_major_formatter(report.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.grid(alpha=0.3, which="both")
+            ax.set_ylabel(head)
+            if i == 0:
+                ax.set_title(f"model: {model or '-'}")
+            if i == len(ABLATION_METRICS) - 1:
+                ax.set_xlabel("training windows (T = 16)")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("ablation variants against training data (mean ± sd over seeds)")
+    report.save(fig, path)
 
 
 RUNNERS = {"sensors": run_sensors, "distance": run_distance, "fraction": run_fraction, "ablation": run_ablation}

@@ -30,7 +30,7 @@ def micro_sim(tmp_path_factory):
 
 def _study(tmp: Path, kind: str, **cfg) -> Path:
     base = yaml.safe_load((ROOT / "configs/study" / f"{kind}.yaml").read_text())
-    base.update(out=str(tmp / kind), progress=False, train=str(ROOT / "configs/train/tiny.yaml"), **cfg)
+    base.update({"out": str(tmp / kind), "progress": False, "train": str(ROOT / "configs/train/tiny.yaml"), **cfg})
     path = tmp / f"{kind}.yaml"
     path.write_text(yaml.safe_dump(base))
     return path
@@ -182,3 +182,41 @@ def test_fraction_distance_and_ablation_studies(micro_sim):
         want = saved_prediction_summary(evals[f"eval-variant-{slug}"]["predictions"])
         for key in ("mpjpe", "pa_mpjpe", "pck_0.3", "pck_0.5", "pve"):
             assert rows[label][key] == pytest.approx(want[key], rel=1e-6), (label, key)
+
+
+@pytest.mark.slow(seconds=60)
+def test_ablation_grid_reports_seed_statistics_and_the_ordering(micro_sim):
+    tmp, sim = micro_sim
+    variants = {"full": {}, "gru only": {"model.temporal": "gru_only"}}
+    cfg = _study(tmp, "ablation", data={"simulate": str(sim)}, variants=variants, train_overrides=TRAIN,
+                 out=str(tmp / "grid"), seeds=[0, 1], fractions=[0.5, 1.0],
+                 train={"micro": str(ROOT / "configs/train/micro.yaml"), "tiny": str(ROOT / "configs/train/tiny.yaml")})
+    assert cli_main(["study", "ablation", "--config", str(cfg)]) == 0
+    res = json.loads((tmp / "grid/report/ablation.json").read_text())
+    evals = _stage_results(tmp / "grid", "eval-")
+    assert len(res["cells"]) == len(evals) == 2 * 2 * 2 * 2
+    # Each cell is its evaluation's saved predictions, scored by the plain loops; a seed is
+    # a different training (different weights, different kept sequence at half the data).
+    per = {}
+    for c in res["cells"]:
+        slug = {"full": "full", "gru only": "gru-only"}[c["variant"]]
+        ev = evals[f"eval-variant-{slug}-{c['model']}-f{c['fraction']:g}-s{c['seed']}"]
+        want = saved_prediction_summary(ev["predictions"])
+        assert c["metrics"]["mpjpe"] == pytest.approx(want["mpjpe"], rel=1e-6)
+        per.setdefault((c["model"], c["fraction"], c["variant"]), []).append(want)
+    assert {c["windows"] for c in res["cells"]} == {1, 2}
+    text = (tmp / "grid/report/report.md").read_text()
+    for (model, fraction, variant), ms in per.items():
+        assert len(ms) == 2 and ms[0]["mpjpe"] != ms[1]["mpjpe"]
+        for key in ("mpjpe", "pa_mpjpe", "accel"):
+            v = [m[key] for m in ms]
+            mean, sd = (v[0] + v[1]) / 2, abs(v[0] - v[1]) / 2 ** 0.5
+            assert f"{mean:.1f} ± {sd:.1f}" in text, (model, fraction, variant, key)
+    # The rank of the first variant, by the seed means.
+    for s in res["summary"]:
+        full = np.mean([m["mpjpe"] for m in per[(s["model"], s["fraction"], "full")]])
+        gru = np.mean([m["mpjpe"] for m in per[(s["model"], s["fraction"], "gru only")]])
+        assert s["ranks"]["mpjpe"]["rank"] == (1 if full < gru else 2)
+        assert s["ranks"]["mpjpe"]["gap_to_best_other"] == pytest.approx(full - gru)
+    assert ("the paper's ordering (Tables 2-3) holds here" in text) or ("does not hold here" in text)
+    assert (tmp / "grid/report/ablation_scaling.png").stat().st_size > 10000
