@@ -382,8 +382,17 @@ def run_ablation(cfg: AblationStudyConfig, executor: RayExecutor | None = None) 
         rows = [(label, ev["unpadded"]) for (_, _, _, label, _), ev in zip(cells, evals)]
         write_json(folder / "ablation.json", {label: m for label, m in rows})
         return _write_report(folder, f"Ablations: {cfg.name}", [markdown_table(rows), *_rank_lines(
-            cfg, {label: [m] for label, m in rows})])
+            cfg, {label: [m] for label, m in rows}), *_grouping_lines(_first_variants(cells), data)])
     return _ablation_grid_report(cfg, cells, models, evals, data, folder, runner, started)
+
+
+def _first_variants(cells: list) -> dict[str, Any]:
+    """Model size -> the training config of its first PointNet++ cell (the grouping it uses)."""
+    out: dict[str, Any] = {}
+    for model, _, _, _, train in cells:
+        if train.model.encoder == "pointnet2":
+            out.setdefault(model, train)
+    return out
 
 
 def _rank_lines(cfg: AblationStudyConfig, metrics: dict[str, list[dict]]) -> list[str]:
@@ -403,6 +412,32 @@ def _rank_lines(cfg: AblationStudyConfig, metrics: dict[str, list[dict]]) -> lis
     return ["", f"**The paper's ordering does not hold here**: '{first}' is not the best variant on "
                 + "; ".join(lost) + ". These ablations at this model and data size are not the paper's "
                 "(docs/studies.md, 'The ablation ordering')."]
+
+
+def _grouping_lines(models: dict[str, Any], data) -> list[str]:
+    """Per model size (its first variant's training config): how its PointNet++ levels group
+    the test crops (train.pointnet2.grouping_statistics), as a table."""
+    import torch
+
+    from train.pointnet2 import grouping_statistics
+    from train.windows import WindowDataset
+
+    lines = ["", "## Encoder grouping on the test crops", "",
+             "Per set-abstraction level, over the real test frames at the model's points per frame: distinct "
+             "input points per cloud (the 512-point rule pads a short crop with copies), distinct centres, "
+             "distinct points per ball-query group, and the shares of groups with one distinct point and of "
+             "padded neighbour slots.", "",
+             "| model | points | level | centres / neighbours / radius | distinct inputs | distinct centres | "
+             "distinct per group | one-point groups | padded slots |", "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+    for model, train in models.items():
+        ds = WindowDataset(list(data.test), train.data)
+        clouds = torch.cat([it["points"][it["valid"]] for it in (ds[i] for i in range(len(ds)))])
+        for k, st in enumerate(grouping_statistics(clouds, train.model.encoder_levels()), start=1):
+            lines.append(f"| {model or '-'} | {train.data.num_points} | {k} | {st['npoint']} / {st['nsample']} / "
+                         f"{st['radius']:g} m | {st['distinct_input_points']:.1f} | {st['distinct_centres']:.1f} | "
+                         f"{st['distinct_per_group']:.1f} | {st['single_point_groups']:.1%} | "
+                         f"{st['padded_slots']:.1%} |")
+    return lines
 
 
 def _ablation_grid_report(cfg, cells, models, evals, data, folder: Path, runner: Runner, started: float) -> Path:
@@ -455,7 +490,7 @@ def _ablation_grid_report(cfg, cells, models, evals, data, folder: Path, runner:
     for m in model_names:
         lines += [f"", f"At the most data, model {m or '-'}:"] + _rank_lines(cfg, largest[m])[1:]
     _ablation_plot(cfg, model_names, grid, windows, baseline, folder / "ablation_scaling.png", report)
-    lines += ["", "![scaling](ablation_scaling.png)", "",
+    lines += ["", "![scaling](ablation_scaling.png)", *_grouping_lines(_first_variants(cells), data), "",
               f"Stages {sum(runner.timings.values()) / 60:.1f} min (cached ones count the time they took "
               f"when run); this run {(time.perf_counter() - started) / 60:.1f} min."]
     write_json(folder / "ablation.json", {

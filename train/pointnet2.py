@@ -219,6 +219,44 @@ def group(xyz: torch.Tensor, centres: torch.Tensor, features: torch.Tensor | Non
     return torch.cat([rel, gather_points(features, idx)], dim=-1)
 
 
+def _distinct_per_row(values: torch.Tensor) -> torch.Tensor:
+    """Number of distinct entries along the last axis of an integer tensor."""
+    s = values.sort(dim=-1).values
+    return 1 + (s[..., 1:] != s[..., :-1]).sum(-1)
+
+
+def grouping_statistics(points: torch.Tensor, levels: list[dict]) -> list[dict]:
+    """How the set abstractions of `levels` (as `PointNet2Encoder`) group clouds (M, N, 3).
+
+    Per level with centres: the mean number of distinct input points per cloud (copies of
+    a point, as the 512-point rule pads short crops with, count once), of distinct centres
+    (farthest point sampling on a cloud with fewer distinct points than centres repeats
+    them), of distinct points per ball-query group (the query pads a group with copies of
+    its first point), and the shares of groups with a single distinct point and of padded
+    neighbour slots. These say how much of the encoder sees real structure on small crops.
+    """
+    out = []
+    xyz = points.float()
+    with torch.no_grad():
+        for spec in levels:
+            if spec.get("npoint") is None:
+                break
+            # Copies are exact (the same float triple), so a point's identity is its coordinates.
+            _, ident = torch.unique(xyz.reshape(-1, 3), dim=0, return_inverse=True)
+            ident = ident.reshape(xyz.shape[:2])
+            centre_idx = farthest_point_sample(xyz, spec["npoint"])
+            idx = ball_query(xyz, gather_points(xyz, centre_idx), spec["radius"], spec["nsample"])
+            per_group = _distinct_per_row(torch.gather(ident[:, None, :].expand(-1, idx.shape[1], -1), 2, idx))
+            out.append({"npoint": spec["npoint"], "radius": spec["radius"], "nsample": spec["nsample"],
+                        "distinct_input_points": float(_distinct_per_row(ident).float().mean()),
+                        "distinct_centres": float(_distinct_per_row(torch.gather(ident, 1, centre_idx)).float().mean()),
+                        "distinct_per_group": float(per_group.float().mean()),
+                        "single_point_groups": float((per_group == 1).float().mean()),
+                        "padded_slots": float(1.0 - per_group.float().mean() / spec["nsample"])})
+            xyz = gather_points(xyz, centre_idx)
+    return out
+
+
 class SharedMLP(nn.Module):
     """Per-point Linear (no bias) + BatchNorm + ReLU layers on the last axis.
 

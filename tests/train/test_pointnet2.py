@@ -296,3 +296,31 @@ def test_fused_linear_probe_runs_once_and_keeps_only_a_working_op(monkeypatch, f
     # Cached: no second trial; a refused or wrong op is never called for real work.
     assert len(calls) == probed + (3 if behaviour == "right" else 0)
     assert all((o >= 0).all() for o in outs)
+
+
+def test_grouping_statistics_count_copies_centres_and_padding_by_hand():
+    rng = np.random.default_rng(3)
+    # Short crops padded with copies of their own points, as the 512-point rule does.
+    clouds = []
+    for n_real in (5, 12, 30):
+        real = rng.normal(0.0, 0.3, (n_real, 3)) + [0.5, 0.5, 0.5]
+        clouds.append(real[np.concatenate([np.arange(n_real), rng.integers(0, n_real, 32 - n_real)])])
+    pts = np.stack(clouds).astype(np.float32)
+    levels = [{"npoint": 16, "radius": 0.3, "nsample": 8}, {"npoint": 4, "radius": 0.6, "nsample": 4}, {"mlp": [8]}]
+    got = pn2.grouping_statistics(torch.from_numpy(pts), levels)
+    assert len(got) == 2
+    xyz = pts
+    for stats, spec in zip(got, levels):
+        keys = [[tuple(p) for p in c] for c in xyz]
+        centre_idx = [_naive_fps(c, spec["npoint"]) for c in xyz]
+        groups = [_naive_ball_query(c, c[ci], spec["radius"], spec["nsample"]) for c, ci in zip(xyz, centre_idx)]
+        per_group = [len({k[j] for j in g}) for k, gs in zip(keys, groups) for g in gs]
+        assert stats["distinct_input_points"] == pytest.approx(np.mean([len(set(k)) for k in keys]))
+        assert stats["distinct_centres"] == pytest.approx(np.mean([len({k[j] for j in ci}) for k, ci in zip(keys, centre_idx)]))
+        assert stats["distinct_per_group"] == pytest.approx(np.mean(per_group))
+        assert stats["single_point_groups"] == pytest.approx(np.mean(np.array(per_group) == 1))
+        assert stats["padded_slots"] == pytest.approx(1 - np.mean(per_group) / spec["nsample"])
+        xyz = np.stack([c[ci] for c, ci in zip(xyz, centre_idx)])
+    # The first crop has 5 distinct points: 16 centres can only be 5 distinct ones.
+    assert got[0]["distinct_input_points"] == pytest.approx((5 + 12 + 30) / 3)
+    assert got[0]["distinct_centres"] < 16
