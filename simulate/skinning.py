@@ -27,6 +27,49 @@ except ImportError:     # not built: scipy's product and a copy per frame in the
     _cast = None
 
 
+# posedirs arrays by identity (held, so that an id is not reused) -> any nonzero: a scan of
+# the (V, 3, 207) array took 5 ms of every skinner, and all skinners of a run share one body.
+_CORRECTIVES: dict[int, tuple[np.ndarray, bool]] = {}
+
+
+def _has_correctives(posedirs: np.ndarray) -> bool:
+    hit = _CORRECTIVES.get(id(posedirs))
+    if hit is None or hit[0] is not posedirs:
+        if len(_CORRECTIVES) >= 4:
+            _CORRECTIVES.pop(next(iter(_CORRECTIVES)))
+        hit = _CORRECTIVES[id(posedirs)] = (posedirs, bool(np.any(posedirs)))
+    return hit[1]
+
+
+def blend_with_residual(weights: np.ndarray, points: np.ndarray, dtype=np.float32):
+    """CSR (V, 4J + 1): lbs.blend_matrix(weights, points) and the residual column
+    1 - sum_j w_vj, the nonzero entries of both in `dtype`.
+
+    Built from the nonzero weights alone: going through the dense (V, 4J) product, as
+    blend_matrix does, took 20 of a skinner's 27 ms, and each worker makes one skinner per
+    subject. The entries, their order and so the product's bits are the same.
+    """
+    import scipy.sparse
+
+    V, J = weights.shape
+    rows, joints = np.nonzero(weights)
+    hom = np.concatenate([points, np.ones((V, 1))], axis=1)
+    values = (weights[rows, joints][:, None] * hom[rows]).ravel()
+    cols = (4 * joints[:, None] + np.arange(4)).ravel()
+    rows = np.repeat(rows, 4)
+    # A zero coordinate gives a zero product, which a dense-to-sparse conversion drops.
+    nz = values != 0.0
+    residual = 1.0 - weights.sum(axis=1)
+    r_rows = np.flatnonzero(residual)
+    rows = np.concatenate([rows[nz], r_rows])
+    order = np.argsort(rows, kind="stable")     # each row's blend entries, then its residual
+    cols = np.concatenate([cols[nz], np.full(len(r_rows), 4 * J)])[order]
+    values = np.concatenate([values[nz], residual[r_rows]])[order].astype(dtype)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=V))])
+    index = np.int32 if len(values) < 2 ** 31 and 4 * J < 2 ** 31 else np.int64
+    return scipy.sparse.csr_matrix((values, cols.astype(index), indptr.astype(index)), shape=(V, 4 * J + 1))
+
+
 class FixedShapeSkinner:
     """Posed vertices of `body` with shape `betas` for batches of poses."""
 
@@ -35,20 +78,14 @@ class FixedShapeSkinner:
         self.betas = np.zeros(body.num_betas) if betas is None else np.asarray(betas, dtype=np.float64)
         d = body.data
         self.num_vertices = d.num_vertices
-        self.exact = bool(np.any(d.posedirs))
+        self.exact = _has_correctives(d.posedirs)
         shaped = lbs.shaped_template(d.v_template, d.shapedirs, np.pad(self.betas, (0, d.num_betas - len(self.betas))))
         self.rest_joints = d.J_regressor @ shaped
         self.parents = d.parents
         self.dtype = dtype
         self.compiled = False
         if not self.exact:
-            import scipy.sparse
-
-            # lbs's blend matrix (sparse: most vertices follow one or two joints) plus
-            # the residual column, in the output dtype.
-            residual = 1.0 - d.weights.sum(axis=1, keepdims=True)
-            Q = scipy.sparse.hstack([lbs.blend_matrix(d.weights, shaped), residual], format="csr")
-            self.Q = Q.astype(dtype)
+            self.Q = blend_with_residual(d.weights, shaped, dtype)
             self.compiled = self._compiled_matches()
 
     def _compiled_matches(self) -> bool:

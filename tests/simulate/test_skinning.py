@@ -81,3 +81,26 @@ def test_given_transforms_are_the_ones_computed_from_the_poses():
                                   skinner.heights(pose, trans, up, R, t))
     with pytest.raises(ValueError, match=r"transforms: expected \(3, 24, 3, 4\)"):
         skinner.vertices(pose[:3], trans[:3], R, t, transforms=G)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_blend_with_residual_holds_the_dense_constructions_entries(dtype):
+    """The skinner's Q, built from the nonzero weights, against blend_matrix plus the residual
+    column through scipy (the construction it replaced): the same entries in the same order,
+    zero products (a coordinate of exactly 0) dropped as a dense-to-sparse conversion drops them."""
+    import scipy.sparse
+
+    from motions import lbs
+    from simulate.skinning import blend_with_residual
+
+    body = load_body_model("free")
+    weights = body.data.weights.copy()
+    weights[3] *= 1.0 + 1e-3                        # a row whose weights do not sum to one
+    points = body.rest_vertices().copy()
+    points[5, 1] = 0.0
+    residual = 1.0 - weights.sum(axis=1, keepdims=True)
+    ref = scipy.sparse.hstack([lbs.blend_matrix(weights, points), residual], format="csr").astype(dtype)
+    got = blend_with_residual(weights, points, dtype)
+    assert got.shape == ref.shape and got.dtype == ref.dtype and got.indices.dtype == ref.indices.dtype
+    assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices)
+    assert np.array_equal(got.data.view(np.uint8), ref.data.view(np.uint8))
