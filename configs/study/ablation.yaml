@@ -1,13 +1,17 @@
-# The paper's Tables 2-3 as config variants of one training config.
-#   lidarcap study ablation --config configs/study/ablation.yaml
+# The paper's Tables 2-3 as config variants of one training config, at the small size
+# (configs/train/small.yaml: the paper's relative structure, the paper's ST-GCN widths) on
+# the demo's LiDARHuman26M-like source. With both cores (--executor ray --ray-cpus 2) it
+# runs in about 25 minutes; the tiny size inverts the paper's ordering, this one does not
+# (docs/studies.md, "The ablation ordering"; configs/study/scaling.yaml sweeps sizes).
+#   lidarcap study ablation --config configs/study/ablation.yaml --executor ray --ray-cpus 2
 name: ablation
 out: runs/study-ablation
 data: {simulate: configs/simulate/demo_source.yaml}
-train: configs/train/tiny.yaml
+train: configs/train/small.yaml
 # Stages train without a validation split (the test split must not pick the checkpoint),
-# so best.pt is the lowest training loss: best_on: val_loss says so (tiny.yaml's val_mpjpe
+# so best.pt is the lowest training loss: best_on: val_loss says so (small.yaml's val_mpjpe
 # would be refused).
-train_overrides: {epochs: 25, best_on: val_loss}
+train_overrides: {epochs: 20, best_on: val_loss}
 variants:
   "P++ / ST-GCN (full)": {}
   "P++ w/o ST-GCN (GRU only)": {model.temporal: gru_only}
