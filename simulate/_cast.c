@@ -458,9 +458,9 @@ static PyObject *refine(PyObject *self, PyObject *args) {
    deltas, the largest squared vertex displacement, summed in float64 (exact products of
    float32 inputs), without the (V, 3) temporaries numpy's d * d needs. */
 /* Four running maxima break the compare chain; a NaN anywhere makes the segment's NaN. */
-#define STEP_LOOP(T)                                                                    \
+#define STEP_LOOP(T, BUF)                                                               \
     do {                                                                                \
-        const T *x = (const T *)b.buf;                                                  \
+        const T *x = (const T *)(BUF);                                                  \
         for (Py_ssize_t k = 0; k < segs && ok; k++) {                                   \
             double top[4] = {0.0, 0.0, 0.0, 0.0};                                       \
             int nan = 0;                                                                \
@@ -503,9 +503,90 @@ static PyObject *max_step2(PyObject *self, PyObject *args) {
     PyObject *res = PyList_New(segs);
     int ok = res != NULL;
     if (ok) {
-        if (f32) STEP_LOOP(float); else STEP_LOOP(double);
+        if (f32) STEP_LOOP(float, b.buf); else STEP_LOOP(double, b.buf);
     }
     PyBuffer_Release(&b);
+    if (!ok) {
+        Py_XDECREF(res);
+        return NULL;
+    }
+    return res;
+}
+
+/* keyframe_pass(vertices, deltas, box) -> list: for (K, V, 3) float32 keyframes,
+   deltas[k] = vertices[k + 1] - vertices[k] (numpy's float32 subtraction), box (2, 3) the
+   per-coordinate min and max over every keyframe (all NaN where any coordinate is not
+   finite) and max_step2(deltas), in one call: 40 us of a frame's CPU where the numpy path
+   (the box's transposed copy and reductions, the subtraction, max_step2) took 80. */
+/* Per-lane min and max over twelve lanes (four xyz triples) of x[0 .. n - n % 12), lane j
+   of lo and hi starting at x[j % 3]. The non-finite case is settled by the caller, and
+   which of two equal zeros a min keeps is as unspecified in numpy, so GCC may treat this
+   loop as finite maths without signed zeros: only then does it vectorise (11 us instead
+   of 40 for a frame's two keyframes). */
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("finite-math-only", "no-signed-zeros")))
+#endif
+static void lanes_minmax(const float *restrict x, Py_ssize_t n, float *restrict lo, float *restrict hi) {
+    float l[12], h[12];
+    for (int j = 0; j < 12; j++) l[j] = h[j] = x[j % 3];
+    for (Py_ssize_t i = 0; i + 12 <= n; i += 12)
+        for (int j = 0; j < 12; j++) {
+            l[j] = x[i + j] < l[j] ? x[i + j] : l[j];
+            h[j] = x[i + j] > h[j] ? x[i + j] : h[j];
+        }
+    for (int j = 0; j < 12; j++) lo[j] = l[j], hi[j] = h[j];
+}
+
+/* box (2, 3): the per-coordinate min and max of n / 3 xyz triples x, all NaN where any
+   coordinate is not finite (its exponent bits all ones: adding one to the exponent field
+   then carries into bit 31). */
+static void keyframe_box(const float *x, Py_ssize_t n, float *box) {
+    float lo[12], hi[12];
+    lanes_minmax(x, n, lo, hi);
+    for (Py_ssize_t i = n - n % 12, j = 0; i < n; i++, j++) {
+        lo[j] = x[i] < lo[j] ? x[i] : lo[j];
+        hi[j] = x[i] > hi[j] ? x[i] : hi[j];
+    }
+    const uint32_t *bits = (const uint32_t *)x;
+    uint32_t carry = 0;
+    for (Py_ssize_t i = 0; i < n; i++) carry |= (bits[i] & 0x7f800000u) + 0x00800000u;
+    const int finite = (carry & 0x80000000u) == 0;
+    for (int c = 0; c < 3; c++) {
+        float l = lo[c], h = hi[c];
+        for (int j = c + 3; j < 12; j += 3) {
+            l = lo[j] < l ? lo[j] : l;
+            h = hi[j] > h ? hi[j] : h;
+        }
+        box[c] = finite ? l : NAN;
+        box[3 + c] = finite ? h : NAN;
+    }
+}
+
+static PyObject *keyframe_pass(PyObject *self, PyObject *args) {
+    PyObject *objs[3];
+    if (!PyArg_ParseTuple(args, "OOO", &objs[0], &objs[1], &objs[2])) return NULL;
+    static const char *const names[] = {"vertices", "deltas", "box"};
+    static const char expected[] = "expected (K, V, 3) float32 vertices, (K - 1, V, 3) float32 deltas "
+                                   "and a (2, 3) float32 box";
+    bufs_t B;
+    if (get_bufs(&B, objs, "fff", "rww", 3, names, expected) < 0) return NULL;
+    const Py_buffer *v = &B.b[0];
+    const Py_ssize_t nk = v->ndim == 3 ? v->shape[0] : 0, nv = v->ndim == 3 ? v->shape[1] : 0;
+    if (v->ndim != 3 || v->shape[2] != 3 || nk < 1 || nv < 1
+        || B.b[1].len != (nk - 1) * nv * 3 * 4 || B.b[2].len != 6 * 4) {
+        release_bufs(&B);
+        PyErr_SetString(PyExc_ValueError, expected);
+        return NULL;
+    }
+    const float *x = (const float *)v->buf;
+    float *d = (float *)B.b[1].buf;
+    keyframe_box(x, nk * nv * 3, (float *)B.b[2].buf);
+    for (Py_ssize_t i = 0; i < (nk - 1) * nv * 3; i++) d[i] = x[i + nv * 3] - x[i];
+    const Py_ssize_t segs = nk - 1;
+    PyObject *res = PyList_New(segs);
+    int ok = res != NULL;
+    if (ok) STEP_LOOP(float, d);
+    release_bufs(&B);
     if (!ok) {
         Py_XDECREF(res);
         return NULL;
@@ -756,6 +837,9 @@ static PyMethodDef methods[] = {
     {"max_step2", max_step2, METH_VARARGS,
      "max_step2(deltas): per segment of (K-1, V, 3) keyframe deltas, the largest squared "
      "displacement (float64 sums)."},
+    {"keyframe_pass", keyframe_pass, METH_VARARGS,
+     "keyframe_pass(vertices, deltas, box): keyframe deltas and bounding box written, and "
+     "max_step2 of the deltas returned, in one pass."},
     {"spin_azimuth", spin_azimuth, METH_VARARGS,
      "spin_azimuth(beam, column, beta, time_offset, step, period, az, time): azimuth and firing "
      "time of spinning-sensor rays."},

@@ -26,7 +26,7 @@ try:    # the compiled helper (simulate/_cast.c)
 except ImportError:  # pragma: no cover - a build without a C compiler
     _compiled = None
 # A helper built from an older _cast.c (not rebuilt since) lacks these: numpy then.
-_NEEDS = ("max_step2", "window", "spin_azimuth", "spin_rays")
+_NEEDS = ("max_step2", "keyframe_pass", "window", "spin_azimuth", "spin_rays")
 if _compiled is not None and not all(hasattr(_compiled, f) for f in _NEEDS):
     _compiled = None
 
@@ -241,7 +241,25 @@ class Keyframes:
     def __init__(self, vertices: np.ndarray, times: np.ndarray):
         self.vertices = vertices
         self.times = times
-        self.deltas = vertices[1:] - vertices[:-1]
+        # What box and speed_bound read, from the compiled pass that writes the deltas.
+        self._box: np.ndarray | None = None
+        self._steps: list[float] | None = None
+        if _compiled is not None and vertices.dtype == np.float32 and vertices.ndim == 3 \
+                and vertices.flags.c_contiguous and vertices.shape[1:2] != (0,):
+            self.deltas = np.empty((len(vertices) - 1,) + vertices.shape[1:], np.float32)
+            self._box = np.empty((2, 3), np.float32)
+            self._steps = _compiled.keyframe_pass(vertices, self.deltas, self._box)
+        else:
+            self.deltas = vertices[1:] - vertices[:-1]
+
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (3,): the per-coordinate min and max over every keyframe, not finite
+        somewhere where any vertex is not."""
+        if self._box is not None:
+            return self._box[0], self._box[1]
+        # Reducing an (N,3) array along axis 0 is ~50x slower in numpy than over rows.
+        cols = np.ascontiguousarray(self.vertices.reshape(-1, 3).T)
+        return cols.min(axis=1), cols.max(axis=1)
 
     def segment(self, t: float) -> tuple[int, float]:
         """(j, w): the vertices at t are vertices[j] + w * deltas[j]."""
@@ -283,7 +301,7 @@ class Keyframes:
         stand within 1e-6 of max_speed's float32 ones; 1e-4 of headroom covers them)."""
         if _compiled is None or len(self.deltas) == 0:
             return self.max_speed()
-        top = _compiled.max_step2(self.deltas)
+        top = _compiled.max_step2(self.deltas) if self._steps is None else self._steps
         dt = np.diff(self.times).tolist()
         speeds = [math.sqrt(q) / t for q, t in zip(top, dt)]
         # max() would pass over a NaN (a non-finite vertex), which must not read as slow.

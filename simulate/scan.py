@@ -221,16 +221,15 @@ class Scanner:
         each deformable extra mesh, in order (K as for the body). `reflectivity` is the
         body's, one value or one per triangle (F,) (clothing; simulate.reflectivity)."""
         keyframes, key_times = _keyframes(vertices, times, self.num_vertices)
-        movers = [(self.body_id, Keyframes(keyframes, key_times))] + self._movers(extra_vertices, key_times)
+        body = Keyframes(keyframes, key_times)
+        movers = [(self.body_id, body)] + self._movers(extra_vertices, key_times)
         cfg = nz.resolve_noise(sensor, noise)
         consts = _sensor_constants(sensor)
         R, t = consts.lidar_in_world(pose)
         fp = _footprint(cfg)
 
-        # Reducing an (N,3) array along axis 0 is ~50x slower in numpy than over rows.
-        cols = np.ascontiguousarray(keyframes.reshape(-1, 3).T)
-        lo_w, hi_w = cols.min(axis=1), cols.max(axis=1)
-        # min/max propagate NaN and inf, so this checks every vertex.
+        lo_w, hi_w = body.box()
+        # The box is not finite where a vertex is not, so this checks every vertex.
         if not (np.isfinite(lo_w).all() and np.isfinite(hi_w).all()):
             raise InputError("vertices: contain NaN or inf")
         if cull:

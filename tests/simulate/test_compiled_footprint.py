@@ -1,6 +1,7 @@
-"""The compiled per-frame helpers (simulate/_cast.c: perturb, mix, refine) give the same
-bits as the numpy path (simulate.noise.perturb_directions, mix_footprint,
-Scanner._refine), which a build without a C compiler uses; a scan is identical either way."""
+"""The compiled per-frame helpers (simulate/_cast.c: perturb, mix, refine, keyframe_pass)
+give the same bits as the numpy path (simulate.noise.perturb_directions, mix_footprint,
+Scanner._refine, raycast.Keyframes), which a build without a C compiler uses; a scan is
+identical either way."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 import simulate.scan as scan_mod
-from simulate import load_sensor
+from simulate import load_sensor, raycast
 from simulate import noise as nz
 from simulate.scan import Scanner
 from tests.fixtures.mannequin import Mannequin
@@ -100,6 +101,7 @@ def test_scan_identical_without_the_helper(sensor_name, scene, monkeypatch):
 
     compiled = scans()
     monkeypatch.setattr(scan_mod, "_compiled", None)
+    monkeypatch.setattr(raycast, "_compiled", None)
     plain = scans()
     assert sum(len(s) for s in compiled) > 100 and any(s.boundary.any() for s in compiled)
     assert scene == "alone" or any((s.label == len(extras)).any() for s in compiled)
@@ -125,6 +127,30 @@ def test_speed_bound_is_a_tight_upper_bound(dtype):
     assert np.isnan(Keyframes(v, times).speed_bound())
 
 
+@pytest.mark.parametrize("keyframes", [1, 2, 3])
+def test_keyframe_pass_matches_numpy(keyframes, monkeypatch):
+    """Keyframes' deltas, box and speed bound from the compiled pass, against numpy's
+    subtraction, min/max and max_step2 (a non-finite vertex: a box that is not finite)."""
+    rng = np.random.default_rng(5)
+    v = (rng.normal(size=(keyframes, 1003, 3)) * [1.0, 30.0, 0.01]).astype(np.float32)
+    v[-1, 11] = v[0, 11]                            # a vertex that stands still
+    times = np.array([0.0, 0.04, 0.1])[:keyframes]
+    compiled = raycast.Keyframes(v, times)
+    assert compiled._steps is not None
+    monkeypatch.setattr(raycast, "_compiled", None)
+    plain = raycast.Keyframes(v, times)
+    assert compiled.deltas.dtype == plain.deltas.dtype and np.array_equal(compiled.deltas, plain.deltas)
+    for a, b in zip(compiled.box(), plain.box()):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    monkeypatch.undo()
+    assert compiled.speed_bound() == raycast.Keyframes(v.copy(), times).speed_bound()
+    assert compiled._steps == _cast.max_step2(plain.deltas)
+    for bad in (np.nan, np.inf):
+        w = v.copy()
+        w[-1, 500, 2] = bad
+        assert not np.isfinite(np.concatenate(raycast.Keyframes(w, times).box())).all()
+
+
 @pytest.mark.parametrize("sensor_name, window", [("ouster-os1-128", None), ("velodyne-hdl-64e", None),
                                                  ("velodyne-vlp-16", None), ("ouster-os1-128", (900, 120)),
                                                  ("ouster-os1-128", (200, 700))])
@@ -132,8 +158,6 @@ def test_culled_rays_identical_without_the_helper(sensor_name, window, monkeypat
     """Culled rays (window, spin_azimuth, spin_rays) and a whole frame's, with beam origins
     off the axis (Ouster) and on it (Velodyne)."""
     import dataclasses
-
-    from simulate import raycast
 
     sensor = load_sensor(sensor_name)
     if window is not None:
