@@ -12,10 +12,12 @@ do not sum to one exactly. Models with pose correctives (real SMPL) fall back to
 With the compiled helper (simulate/_cast.c) the product is written frame-major, so each
 frame's vertices are one contiguous block, as the ray caster's vertex buffer takes them;
 `vertices` still returns (V, T, 3), a transposed view. The helper is used only where it
-gives scipy's bits, checked once per skinner.
+gives scipy's bits, checked once per body model.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,17 +29,18 @@ except ImportError:     # not built: scipy's product and a copy per frame in the
     _cast = None
 
 
-# posedirs arrays by identity (held, so that an id is not reused) -> any nonzero: a scan of
-# the (V, 3, 207) array took 5 ms of every skinner, and all skinners of a run share one body.
-_CORRECTIVES: dict[int, tuple[np.ndarray, bool]] = {}
+# Facts about a body's arrays, by the array's identity (held, so that an id is not reused):
+# every skinner of a run shares one body, and scanning its (V, 3, 207) pose correctives
+# took 5 ms of each skinner, the compiled-product check 5 ms more.
+_BY_ARRAY: dict[tuple[str, int], tuple[np.ndarray, bool]] = {}
 
 
-def _has_correctives(posedirs: np.ndarray) -> bool:
-    hit = _CORRECTIVES.get(id(posedirs))
-    if hit is None or hit[0] is not posedirs:
-        if len(_CORRECTIVES) >= 4:
-            _CORRECTIVES.pop(next(iter(_CORRECTIVES)))
-        hit = _CORRECTIVES[id(posedirs)] = (posedirs, bool(np.any(posedirs)))
+def _by_array(what: str, array: np.ndarray, compute: Callable[[], bool]) -> bool:
+    hit = _BY_ARRAY.get((what, id(array)))
+    if hit is None or hit[0] is not array:
+        if len(_BY_ARRAY) >= 8:
+            _BY_ARRAY.pop(next(iter(_BY_ARRAY)))
+        hit = _BY_ARRAY[what, id(array)] = (array, compute())
     return hit[1]
 
 
@@ -78,7 +81,7 @@ class FixedShapeSkinner:
         self.betas = np.zeros(body.num_betas) if betas is None else np.asarray(betas, dtype=np.float64)
         d = body.data
         self.num_vertices = d.num_vertices
-        self.exact = _has_correctives(d.posedirs)
+        self.exact = _by_array("correctives", d.posedirs, lambda: bool(np.any(d.posedirs)))
         shaped = lbs.shaped_template(d.v_template, d.shapedirs, np.pad(self.betas, (0, d.num_betas - len(self.betas))))
         self.rest_joints = d.J_regressor @ shaped
         self.parents = d.parents
@@ -90,9 +93,14 @@ class FixedShapeSkinner:
 
     def _compiled_matches(self) -> bool:
         """Whether the compiled product gives scipy's bits here (a compiler that fuses the
-        multiply-add would not): datasets must not depend on which path ran."""
+        multiply-add would not): datasets must not depend on which path ran. Checked once
+        per body: the products of its subjects differ in their values only, not in the
+        order of the operations."""
         if _cast is None or self.dtype != np.float32 or self.Q.indices.dtype != np.int32:
             return False
+        return _by_array("compiled", self.body.data.weights, self._check_compiled)
+
+    def _check_compiled(self) -> bool:
         gen = np.random.default_rng(0)
         for frames in (1, 16):      # the general loop and the one for the simulator's batch
             M = gen.normal(0.0, 1.0, (self.Q.shape[1], 3 * frames)).astype(np.float32)
