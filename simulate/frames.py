@@ -40,11 +40,28 @@ def sample_clip(pose: np.ndarray, trans: np.ndarray, fps: float,
     x = np.clip(times * fps, 0.0, T - 1)
     i0 = np.minimum(np.floor(x).astype(np.int64), T - 2)
     w = x - i0
-    q = axis_angle_to_quaternion(pose.reshape(T, 24, 3))
+    q = _clip_quaternions(pose)
     qs = quaternion_slerp(q[i0], q[i0 + 1], np.broadcast_to(w[:, None], (len(w), 24)))
     out_pose = quaternion_to_axis_angle(qs).reshape(len(times), 72)
     out_trans = trans[i0] * (1 - w)[:, None] + trans[i0 + 1] * w[:, None]
     return out_pose, out_trans
+
+
+# The quaternions of recent clips' poses: a sequence samples its clip four times or more
+# (sweep starts and ends, keyframes, labels), and converting a whole clip took a third of
+# each call. Entries hold the pose array and a copy of its values, so neither a reused
+# id() nor an array changed in place can hand out another clip's quaternions.
+_QUATERNIONS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _clip_quaternions(pose: np.ndarray) -> np.ndarray:
+    """(T, 24, 4) quaternions of a (T, 72) float64 pose array."""
+    hit = _QUATERNIONS.get(id(pose))
+    if hit is None or hit[0] is not pose or not np.array_equal(hit[1], pose):
+        if len(_QUATERNIONS) >= 4:
+            _QUATERNIONS.pop(next(iter(_QUATERNIONS)))
+        hit = _QUATERNIONS[id(pose)] = (pose, pose.copy(), axis_angle_to_quaternion(pose.reshape(len(pose), 24, 3)))
+    return hit[2]
 
 
 def transform_smpl(pose: np.ndarray, trans: np.ndarray, root_joint: np.ndarray,

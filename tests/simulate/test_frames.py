@@ -81,3 +81,16 @@ def test_facing_yaw():
     assert np.isclose(facing_yaw(np.zeros(3)), -np.pi / 2)     # SMPL +Z front → −y in Z-up
     turned = np.array([0.0, np.pi / 2, 0.0])                   # about SMPL up: front → +X
     assert np.isclose(facing_yaw(turned), 0.0)
+
+
+def test_sample_clip_sees_a_pose_array_changed_in_place():
+    """The clip's quaternions are kept between calls (simulate.frames._clip_quaternions):
+    an array changed in place, or a new one at a reused id, is converted again."""
+    gen = np.random.default_rng(4)
+    pose, trans = gen.normal(0.0, 0.4, (6, 72)), gen.normal(0.0, 1.0, (6, 3))
+    times = np.array([0.01, 0.07, 0.13])
+    first, _ = sample_clip(pose, trans, 30.0, times)
+    pose[2, 9] += 0.3
+    changed, _ = sample_clip(pose, trans, 30.0, times)
+    fresh, _ = sample_clip(pose.copy(), trans, 30.0, times)
+    assert not np.array_equal(first, changed) and np.array_equal(changed, fresh)
