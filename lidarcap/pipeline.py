@@ -74,6 +74,9 @@ class PipelineConfig:
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     examples: int = field(default=4, metadata=rng(0, 16))
     distance_edges: list[float] = field(default_factory=lambda: [11.0, 14.0, 17.0, 20.0, 23.0, 26.0, 29.0])
+    # Printed beside the results: what these numbers do not show (e.g. that a model this
+    # small does not rank the paper's ablations as the paper does).
+    note: str = ""
     progress: bool = True
     # Simulation processes, one per core at most; the data are the same for any count.
     workers: int = field(default=1, metadata=rng(1, 256))
@@ -269,6 +272,7 @@ def write_report(cfg: PipelineConfig, runner: Runner, source: Dataset, target: D
              markdown_table(official_rows),
              "Metrics: β = 0 body, root-aligned, 24 joints, mm; PCK thresholds 153.8 / 256.4 mm; "
              "Accel in mm/frame² over concatenated frames. " + _input_note(data_cfg), ""]
+    lines += [f"**Note:** {cfg.note.strip()}", ""] if cfg.note.strip() else []
     if target is not None:
         lines += [f"Fine-tuning and scratch use {100 * cfg.finetune.fraction:g} % of the target's training "
                   f"sequences{' with a frozen encoder' if cfg.finetune.freeze_encoder else ''}.", ""]

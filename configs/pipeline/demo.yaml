@@ -25,3 +25,11 @@ finetune:
   scratch_overrides: {optim.lr: 1.5e-3}
 examples: 4
 workers: 2
+# Beside the results: the tiny size fits the demo's ten minutes, and at that size the
+# paper's ablations rank otherwise (configs/study/scaling.yaml; docs/studies.md).
+note: >-
+  This demo trains configs/train/tiny.yaml, sized for two CPU cores in minutes. At that size
+  the paper's ablation ordering does not hold (simpler variants match or beat the full model;
+  docs/studies.md, "The ablation ordering"), so these numbers show the workflow and the value
+  of synthetic pretraining, not the paper's ranking of its methods; configs/train/small.yaml
+  (configs/study/ablation.yaml) is the smallest size here that ranks them as the paper does.

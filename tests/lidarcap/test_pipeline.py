@@ -55,6 +55,10 @@ def test_report_has_tables_figures_and_stages(micro_run):
                 "Pretrain + fine-tune", "Scratch on target labels"):
         assert row in text
     assert "| Method | MPJPE (mm) | PA-MPJPE (mm) | PCK@0.5 | PCK@0.3 | Accel (mm/f²) | PVE (mm) |" in text
+    # The demo's note, beside the numbers: after the tables, before the data section.
+    note = yaml.safe_load((ROOT / "configs/pipeline/demo.yaml").read_text())["note"]
+    assert "ablation ordering does not hold" in note
+    assert text.index("| Scratch on target labels") < text.index(f"**Note:** {note.strip()}") < text.index("## Data")
     # tiny.yaml's input, as the report states it.
     assert "Input = points − GT trans, each window turned by minus the person's bearing" in text
     for fig in ("training_curves.png", "mpjpe_vs_distance.png", "points_vs_distance.png", "example_scans.png"):
