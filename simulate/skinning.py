@@ -18,10 +18,15 @@ gives scipy's bits, checked once per body model.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from motions import lbs
+
+if TYPE_CHECKING:
+    import scipy.sparse
 
 try:
     from simulate import _cast
@@ -44,7 +49,8 @@ def _by_array(what: str, array: np.ndarray, compute: Callable[[], bool]) -> bool
     return hit[1]
 
 
-def blend_with_residual(weights: np.ndarray, points: np.ndarray, dtype=np.float32):
+def blend_with_residual(weights: np.ndarray, points: np.ndarray,
+                        dtype: npt.DTypeLike = np.float32) -> scipy.sparse.csr_matrix:
     """CSR (V, 4J + 1): lbs.blend_matrix(weights, points) and the residual column
     1 - sum_j w_vj, the nonzero entries of both in `dtype`.
 
