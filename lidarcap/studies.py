@@ -516,15 +516,18 @@ def _ablation_plot(cfg, model_names, grid, windows, baseline: float, path: Path,
             if key == "mpjpe":
                 report.reference_lines(ax, {f"mean-pose baseline ({baseline:.0f} mm)": baseline})
             ax.set_xscale("log")
-            ax.xaxis.set_major_formatter(report.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.set_xticks(x, [str(v) for v in x])
+            ax.xaxis.set_minor_formatter(report.matplotlib.ticker.NullFormatter())
             ax.grid(alpha=0.3, which="both")
             ax.set_ylabel(head)
             if i == 0:
                 ax.set_title(f"model: {model or '-'}")
             if i == len(ABLATION_METRICS) - 1:
                 ax.set_xlabel("training windows (T = 16)")
-    axes[0, 0].legend(fontsize=7)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, bbox_to_anchor=(0.5, -0.02))
     fig.suptitle("ablation variants against training data (mean ± sd over seeds)")
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
     report.save(fig, path)
 
 

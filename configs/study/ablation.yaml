@@ -16,4 +16,7 @@ variants:
   "P++ / ST-GCN (full)": {}
   "P++ w/o ST-GCN (GRU only)": {model.temporal: gru_only}
   "P++ / ST-GCN w/o SMPL-joint loss": {loss.smpl_joint_loss: false}
-  "PointNet / ST-GCN": {model.encoder: pointnet}
+  # PointNet at this size's widths: the first layers of sa1's MLP, out to the same 512-d
+  # frame feature as PointNet++ (the default pointnet_mlp, [64, 128, 1024], is the paper
+  # size's: a wider encoder and twice the feature, which would not compare encoders).
+  "PointNet / ST-GCN": {model.encoder: pointnet, model.pointnet_mlp: [32, 64, 512]}
