@@ -422,6 +422,8 @@ def _grouping_lines(models: dict[str, Any], data) -> list[str]:
     from train.pointnet2 import grouping_statistics
     from train.windows import WindowDataset
 
+    if not models:
+        return []
     lines = ["", "## Encoder grouping on the test crops", "",
              "Per set-abstraction level, over the real test frames at the model's points per frame: distinct "
              "input points per cloud (the 512-point rule pads a short crop with copies), distinct centres, "
