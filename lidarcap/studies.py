@@ -456,7 +456,7 @@ def _ablation_grid_report(cfg, cells, models, evals, data, folder: Path, runner:
         seconds[model] = seconds.get(model, 0.0) + float(trained.get("seconds", 0.0))
     model_names = list(cfg.models())
     baseline = _mean_pose_mpjpe("mean-pose", data, cells[0][4])
-    lines = [f"Variants x model sizes x training data x seeds ({len(cfg.seeds) or 1} per cell): mean +- sample "
+    lines = [f"Variants x model sizes x training data x seeds ({len(cfg.seeds) or 1} per cell): mean ± sample "
              f"sd over seeds, unpadded test frames; a seed also draws which training sequences a share "
              f"keeps. The mean-pose baseline: {baseline:.1f} mm MPJPE."]
     summary = []
