@@ -31,5 +31,6 @@ note: >-
   This demo trains configs/train/tiny.yaml, sized for two CPU cores in minutes. At that size
   the paper's ablation ordering does not hold (simpler variants match or beat the full model;
   docs/studies.md, "The ablation ordering"), so these numbers show the workflow and the value
-  of synthetic pretraining, not the paper's ranking of its methods; configs/train/small.yaml
-  (configs/study/ablation.yaml) is the smallest size here that ranks them as the paper does.
+  of synthetic pretraining, not the paper's ranking of its methods. At the small size
+  (configs/study/ablation.yaml) the ST-GCN head and the SMPL-joint loss rank as in the paper;
+  plain PointNet still beats PointNet++ at every size trained here.

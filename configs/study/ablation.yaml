@@ -1,8 +1,10 @@
 # The paper's Tables 2-3 as config variants of one training config, at the small size
 # (configs/train/small.yaml: the paper's relative structure, the paper's ST-GCN widths) on
 # the demo's LiDARHuman26M-like source. With both cores (--executor ray --ray-cpus 2) it
-# runs in about 25 minutes; the tiny size inverts the paper's ordering, this one does not
-# (docs/studies.md, "The ablation ordering"; configs/study/scaling.yaml sweeps sizes).
+# runs in about 25 minutes. At this size the full model beats the GRU-only head and the
+# model without the SMPL-joint loss, as in the paper; plain PointNet still beats
+# PointNet++, which no size trained here reverses (docs/studies.md, "The ablation
+# ordering"; configs/study/scaling.yaml sweeps sizes).
 #   lidarcap study ablation --config configs/study/ablation.yaml --executor ray --ray-cpus 2
 name: ablation
 out: runs/study-ablation
