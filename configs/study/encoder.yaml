@@ -2,7 +2,9 @@
 # seeds, with PointNet at the paper's widths (the default pointnet_mlp [64, 128, 1024]: a
 # wider encoder and a 1024-d frame feature against tiny's 256-d) and at tiny's own widths
 # ([32, 64, 256]: sa1's first layers, the same 256-d feature). It shares the scaling
-# study's stage cache (out), so the rows that study trained are read back.
+# study's stage cache (out), so the rows that study trained are read back; its report
+# replaces the scaling study's in runs/study-scaling/report (rerunning scaling.yaml brings
+# that one back from the cache in seconds).
 #   lidarcap study ablation --config configs/study/encoder.yaml --executor ray --ray-cpus 2
 name: encoder
 out: runs/study-scaling
