@@ -407,11 +407,11 @@ def _rank_lines(cfg: AblationStudyConfig, metrics: dict[str, list[dict]]) -> lis
         if best != first:
             lost.append(f"{head.split(' (')[0]} ({best}: {means[best]:.1f} against {means[first]:.1f})")
     if not lost:
-        return ["", f"'{first}' has the lowest MPJPE, PA-MPJPE and Accel of the variants: the paper's "
-                    f"ordering (Tables 2-3) holds here."]
-    return ["", f"**The paper's ordering does not hold here**: '{first}' is not the best variant on "
-                + "; ".join(lost) + ". These ablations at this model and data size are not the paper's "
-                "(docs/studies.md, 'The ablation ordering')."]
+        return ["", f"'{first}' has the lowest MPJPE, PA-MPJPE and Accel of the variants: with the paper's "
+                    f"full model first, the paper's ordering (Tables 2-3) holds here."]
+    return ["", f"**'{first}' is not the best variant here** on " + "; ".join(lost) + ". With the paper's "
+                "full model first, the paper's ordering does not hold here: these ablations at this model and "
+                "data size are not the paper's (docs/studies.md, 'The ablation ordering')."]
 
 
 def _grouping_lines(models: dict[str, Any], data) -> list[str]:

@@ -218,5 +218,16 @@ def test_ablation_grid_reports_seed_statistics_and_the_ordering(micro_sim):
         gru = np.mean([m["mpjpe"] for m in per[(s["model"], s["fraction"], "gru only")]])
         assert s["ranks"]["mpjpe"]["rank"] == (1 if full < gru else 2)
         assert s["ranks"]["mpjpe"]["gap_to_best_other"] == pytest.approx(full - gru)
-    assert ("the paper's ordering (Tables 2-3) holds here" in text) or ("does not hold here" in text)
+    # Per model size at the most data, the first variant's standing in words: best on all
+    # three metrics, or which variant beats it on which.
+    lines = text.splitlines()
+    for model in ("micro", "tiny"):
+        said = lines[lines.index(f"At the most data, model {model}:") + 1]
+        means = {v: {k: np.mean([m[k] for m in per[(model, 1.0, v)]]) for k in ("mpjpe", "pa_mpjpe", "accel")}
+                 for v in ("full", "gru only")}
+        lost = [k for k in ("mpjpe", "pa_mpjpe", "accel") if means["gru only"][k] < means["full"][k]]
+        assert ("the paper's ordering (Tables 2-3) holds here" in said) == (not lost), model
+        for k, head in (("mpjpe", "MPJPE"), ("pa_mpjpe", "PA-MPJPE"), ("accel", "Accel")):
+            named = f"{head} (gru only: {means['gru only'][k]:.1f} against {means['full'][k]:.1f})"
+            assert (named in said) == (k in lost), (model, k)
     assert (tmp / "grid/report/ablation_scaling.png").stat().st_size > 10000
