@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from common.atomic import write_text
     from common.config import parse_overrides
+    from common.errors import InputError
     from lidarcap.studies import run_study
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -49,9 +50,15 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("device: no CUDA device, running on the CPU", flush=True)
     started = time.perf_counter()
-    report = run_study("ablation", args.config, {"out": args.out, "progress": False, **parse_overrides(args.set)})
+    try:
+        report = run_study("ablation", args.config, {"out": args.out, "progress": False,
+                                                     **parse_overrides(args.set)})
+    except InputError as exc:     # a config error too: it names the file and key
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rows = {}
-    for stage in sorted(Path(args.out, "stages").glob("train-variant-*")):
+    # Finished stages only (an interrupted earlier run may have left a scratch folder).
+    for stage in sorted(p.parent for p in Path(args.out, "stages").glob("train-variant-*/result.json")):
         res = json.loads((stage / "result.json").read_text())
         label = stage.name.removeprefix("train-").rsplit("-", 1)[0]
         rows[label] = {"train_frames_per_s": train_frames_per_s(res["history"]), "epochs": len(res["history"]),

@@ -38,3 +38,12 @@ def test_paper_gpu_script_runs_the_variants_and_reports_frames_per_s(tmp_path):
     summary = json.loads((out / "report/paper_gpu.json").read_text())
     assert summary["device"] == "cpu" and len(summary["metrics"]) == 4
     assert "| P++ / ST-GCN (full) |" in run.stdout
+
+
+def test_paper_gpu_script_names_a_bad_override(tmp_path):
+    run = subprocess.run([sys.executable, str(ROOT / "benchmarks/paper_gpu.py"), "--out", str(tmp_path / "gpu"),
+                          "--set", "train_overrides={optim.lrr: 1.0}"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 2
+    assert "optim.lrr" in run.stderr and "Traceback" not in run.stderr
+    assert not (tmp_path / "gpu").exists()
