@@ -32,5 +32,5 @@ note: >-
   the paper's ablation ordering does not hold (simpler variants match or beat the full model;
   docs/studies.md, "The ablation ordering"), so these numbers show the workflow and the value
   of synthetic pretraining, not the paper's ranking of its methods. At the small size
-  (configs/study/ablation.yaml) the ST-GCN head and the SMPL-joint loss rank as in the paper;
-  plain PointNet still beats PointNet++ at every size trained here.
+  (configs/study/ablation.yaml) the ST-GCN head and the SMPL-joint loss rank as in the paper,
+  and over two seeds the full model has the lowest MPJPE.

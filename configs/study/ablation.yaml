@@ -2,9 +2,9 @@
 # (configs/train/small.yaml: the paper's relative structure, the paper's ST-GCN widths) on
 # the demo's LiDARHuman26M-like source. With both cores (--executor ray --ray-cpus 2) it
 # runs in about 25 minutes. At this size the full model beats the GRU-only head and the
-# model without the SMPL-joint loss, as in the paper; plain PointNet still beats
-# PointNet++, which no size trained here reverses (docs/studies.md, "The ablation
-# ordering"; configs/study/scaling.yaml sweeps sizes).
+# model without the SMPL-joint loss in both seeds tried, as in the paper; plain PointNet
+# beat it with seed 0 and lost with seed 1 (docs/studies.md, "The ablation ordering";
+# configs/study/scaling.yaml sweeps sizes).
 #   lidarcap study ablation --config configs/study/ablation.yaml --executor ray --ray-cpus 2
 name: ablation
 out: runs/study-ablation
