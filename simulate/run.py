@@ -53,8 +53,22 @@ _THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _RAY_CONTEXTS: dict[str, Context] = {}
 
 
+def _one_thread() -> None:
+    """Limit this process's BLAS and OpenMP pools to one thread (the pool workers' initializer).
+
+    A forked worker keeps the pools numpy and scipy built at import (one thread per core),
+    whatever the environment says by then. OpenBLAS threads a few of the simulation's
+    products and its idle threads spin after each: measured on 2 cores, two workers spent
+    2.06 ms of CPU per frame instead of 1.65 and made 873 instead of 1054 frames/s.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
 def _init_worker(cfg_dict: dict) -> None:
     global _WORKER
+    _one_thread()
     _WORKER = Context(from_dict(SimulateConfig, cfg_dict))
 
 
@@ -110,14 +124,16 @@ def _ray_chunks(cfg: SimulateConfig, digest: str, out: Path, todo: list[Sequence
 
 @contextlib.contextmanager
 def _thread_env() -> Iterator[None]:
-    """One BLAS/OpenMP thread in the worker processes spawned in the block: the workers
-    already fill the cores, and more threads each would only fight over them. (Forked
-    workers keep this process's thread pools; the simulation's matrix products are too
-    small for OpenBLAS to thread.)"""
+    """One BLAS/OpenMP thread in worker processes spawned in the block (they read the
+    environment at import), and in this process while the block lasts: it assembles the
+    chunks beside the workers, which already fill the cores."""
+    from threadpoolctl import threadpool_limits
+
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
     try:
-        yield
+        with threadpool_limits(1):
+            yield
     finally:
         for k, v in saved.items():
             if v is None:
@@ -126,36 +142,42 @@ def _thread_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _pool_chunks(cfg: SimulateConfig, ctx: Context, out: Path, todo: list[SequencePlan],
-                 workers: int) -> Iterator[SequencePlan]:
-    """Simulate the sequences `todo` in `workers` processes, yielding each as its chunk is written.
+def _process_pool(cfg: SimulateConfig, ctx: Context, workers: int):
+    """A pool of `workers` processes with `ctx` (or one built from `cfg`), one BLAS thread each.
 
     Where the OS can fork, the workers are forks of this process and start with its
     Context (body, sensor, clips) already built: a spawned worker spends about a
     second importing and loading before its first frame, the time of two sequences.
+    Call it inside `_thread_env`.
     """
     global _WORKER
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import ProcessPoolExecutor
 
-    fork = "fork" in multiprocessing.get_all_start_methods()
-    if fork:
+    if "fork" in multiprocessing.get_all_start_methods():
         _WORKER = ctx
-        pool_args = dict(mp_context=multiprocessing.get_context("fork"))
-    else:
-        pool_args = dict(mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
-                         initargs=(to_dict(cfg),))
+        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_one_thread)
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_init_worker, initargs=(to_dict(cfg),))
+
+
+def _pool_chunks(cfg: SimulateConfig, ctx: Context, out: Path, todo: list[SequencePlan],
+                 workers: int) -> Iterator[SequencePlan]:
+    """Simulate the sequences `todo` in `workers` processes, yielding each as its chunk is written."""
+    global _WORKER
+    from concurrent.futures import as_completed
+
     with _thread_env():
-        pool = ProcessPoolExecutor(workers, **pool_args)
-        futures = {pool.submit(_work, str(out), p): p for p in todo}
-    try:
-        for fut in as_completed(futures):
-            fut.result()
-            yield futures[fut]
-    finally:
-        # Stopped early (an error, Ctrl-C): queued sequences are dropped, running ones end.
-        pool.shutdown(wait=True, cancel_futures=True)
-        if fork:
+        pool = _process_pool(cfg, ctx, workers)
+        try:
+            futures = {pool.submit(_work, str(out), p): p for p in todo}
+            for fut in as_completed(futures):
+                fut.result()
+                yield futures[fut]
+        finally:
+            # Stopped early (an error, Ctrl-C): queued sequences are dropped, running ones end.
+            pool.shutdown(wait=True, cancel_futures=True)
             _WORKER = None
 
 

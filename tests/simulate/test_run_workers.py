@@ -59,3 +59,55 @@ def test_a_failing_worker_stops_the_run_and_the_run_resumes(single_run, tmp_path
     monkeypatch.undo()
     generate(cfg, out, resume=True, workers=2, progress=False)
     assert _files(out) == _files(ref)
+
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] in ("blas", "openmp")})
+
+
+def test_workers_run_blas_single_threaded_and_the_parent_gets_its_pools_back(single_run, tmp_path, monkeypatch):
+    """Forked workers would keep the parent's multi-threaded BLAS pools (whose idle threads
+    spin beside the other worker): each worker and the assembling parent run with one."""
+    from threadpoolctl import threadpool_limits
+
+    ref, cfg, _ = single_run
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    real = run.simulate_sequence
+
+    def recording(ctx, plan):
+        (seen / f"{plan.index}.txt").write_text(repr(_blas_threads()))
+        return real(ctx, plan)
+    monkeypatch.setattr(run, "simulate_sequence", recording)
+    parent_during = []
+    real_load = assembly.load_chunk
+
+    def load(path, plan=None):
+        parent_during.append(_blas_threads())
+        return real_load(path, plan)
+    monkeypatch.setattr(assembly, "load_chunk", load)
+    with threadpool_limits(2):          # what the parent has on a machine of 2 or more cores
+        before = _blas_threads()
+        generate(cfg, tmp_path / "out", workers=2, progress=False)
+        after = _blas_threads()
+    assert before == after == [2]
+    workers = [eval(p.read_text()) for p in sorted(seen.iterdir())]
+    assert len(workers) == 3 and all(w == [1] for w in workers)
+    assert parent_during and all(p == [1] for p in parent_during)
+    assert _files(tmp_path / "out") == _files(ref)
+
+
+def test_spawned_workers_run_blas_single_threaded(single_run, monkeypatch):
+    """Without fork (macOS, Windows) the workers are spawned and build their own Context."""
+    from threadpoolctl import threadpool_limits
+
+    _, cfg, _ = single_run
+    monkeypatch.setattr(multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    with threadpool_limits(2), run._thread_env():
+        pool = run._process_pool(cfg, None, 1)
+        try:
+            assert pool.submit(_blas_threads).result(timeout=120) == [1]
+        finally:
+            pool.shutdown()
