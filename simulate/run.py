@@ -95,6 +95,7 @@ def sequence_task(cfg_dict: dict, digest: str, version: str, cwd: str, out: str,
     if package_version() != version:
         raise InputError(f"node {socket.gethostname()} runs lidarcap-synth {package_version()}, the driver "
                          f"{version}: install the same code version on every node")
+    _one_thread()   # also where the worker process had loaded numpy before this env applied
     ctx = _RAY_CONTEXTS.get(digest)
     if ctx is None:
         cfg = from_dict(SimulateConfig, cfg_dict)
