@@ -57,9 +57,9 @@ def _one_thread() -> None:
     """Limit this process's BLAS and OpenMP pools to one thread (the pool workers' initializer).
 
     A forked worker keeps the pools numpy and scipy built at import (one thread per core),
-    whatever the environment says by then. OpenBLAS threads a few of the simulation's
-    products and its idle threads spin after each: measured on 2 cores, two workers spent
-    2.06 ms of CPU per frame instead of 1.65 and made 873 instead of 1054 frames/s.
+    whatever the environment says by then, and the spinning threads of two workers fight
+    over the cores: measured on 2 cores, two workers spent 2.06 ms of CPU per frame
+    instead of 1.57 and made 873 instead of 1111 frames/s.
     """
     from threadpoolctl import threadpool_limits
 
@@ -125,9 +125,11 @@ def _ray_chunks(cfg: SimulateConfig, digest: str, out: Path, todo: list[Sequence
 
 @contextlib.contextmanager
 def _thread_env() -> Iterator[None]:
-    """One BLAS/OpenMP thread in worker processes spawned in the block (they read the
-    environment at import), and in this process while the block lasts: it assembles the
-    chunks beside the workers, which already fill the cores."""
+    """One BLAS/OpenMP thread in this process while the block lasts, and in worker processes
+    spawned in it (they read the environment at import). A sequence is simulated in one
+    thread (Embree's device too), and parallelism comes from the sequences. More BLAS
+    threads only spin: in one process on 2 cores they took 2.0-2.1 ms of CPU per frame
+    instead of 1.46 ms, for 626-676 instead of 672-674 frames/s."""
     from threadpoolctl import threadpool_limits
 
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
@@ -169,17 +171,16 @@ def _pool_chunks(cfg: SimulateConfig, ctx: Context, out: Path, todo: list[Sequen
     global _WORKER
     from concurrent.futures import as_completed
 
-    with _thread_env():
-        pool = _process_pool(cfg, ctx, workers)
-        try:
-            futures = {pool.submit(_work, str(out), p): p for p in todo}
-            for fut in as_completed(futures):
-                fut.result()
-                yield futures[fut]
-        finally:
-            # Stopped early (an error, Ctrl-C): queued sequences are dropped, running ones end.
-            pool.shutdown(wait=True, cancel_futures=True)
-            _WORKER = None
+    pool = _process_pool(cfg, ctx, workers)
+    try:
+        futures = {pool.submit(_work, str(out), p): p for p in todo}
+        for fut in as_completed(futures):
+            fut.result()
+            yield futures[fut]
+    finally:
+        # Stopped early (an error, Ctrl-C): queued sequences are dropped, running ones end.
+        pool.shutdown(wait=True, cancel_futures=True)
+        _WORKER = None
 
 
 def _chunks(cfg: SimulateConfig, ctx: Context, digest: str, out: Path, todo: list[SequencePlan], workers: int,
@@ -188,12 +189,14 @@ def _chunks(cfg: SimulateConfig, ctx: Context, digest: str, out: Path, todo: lis
     Ray tasks), yielding each as its chunk is written."""
     if executor is not None:
         yield from _ray_chunks(cfg, digest, out, todo, executor)
-    elif workers > 1:
-        yield from _pool_chunks(cfg, ctx, out, todo, workers)
-    else:
-        for plan in todo:
-            save_chunk(chunk_path(out, plan.index), simulate_sequence(ctx, plan))
-            yield plan
+        return
+    with _thread_env():
+        if workers > 1:
+            yield from _pool_chunks(cfg, ctx, out, todo, workers)
+        else:
+            for plan in todo:
+                save_chunk(chunk_path(out, plan.index), simulate_sequence(ctx, plan))
+                yield plan
 
 
 class _Arriving(Mapping):

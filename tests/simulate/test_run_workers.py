@@ -67,9 +67,13 @@ def _blas_threads() -> list[int]:
     return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] in ("blas", "openmp")})
 
 
-def test_workers_run_blas_single_threaded_and_the_parent_gets_its_pools_back(single_run, tmp_path, monkeypatch):
-    """Forked workers would keep the parent's multi-threaded BLAS pools (whose idle threads
-    spin beside the other worker): each worker and the assembling parent run with one."""
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sequences_run_blas_single_threaded_and_the_caller_gets_its_pools_back(single_run, tmp_path, monkeypatch,
+                                                                               workers):
+    """Forked workers would keep the parent's multi-threaded BLAS pools, whose idle threads
+    spin beside the other worker: the sequences (in this process or in workers) and the
+    parent assembling beside the workers run with one thread, and the caller's pools are
+    as they were afterwards."""
     from threadpoolctl import threadpool_limits
 
     ref, cfg, _ = single_run
@@ -90,12 +94,13 @@ def test_workers_run_blas_single_threaded_and_the_parent_gets_its_pools_back(sin
     monkeypatch.setattr(assembly, "load_chunk", load)
     with threadpool_limits(2):          # what the parent has on a machine of 2 or more cores
         before = _blas_threads()
-        generate(cfg, tmp_path / "out", workers=2, progress=False)
+        generate(cfg, tmp_path / "out", workers=workers, progress=False)
         after = _blas_threads()
     assert before == after == [2]
-    workers = [eval(p.read_text()) for p in sorted(seen.iterdir())]
-    assert len(workers) == 3 and all(w == [1] for w in workers)
-    assert parent_during and all(p == [1] for p in parent_during)
+    sequences = [eval(p.read_text()) for p in sorted(seen.iterdir())]
+    assert len(sequences) == 3 and all(w == [1] for w in sequences)
+    if workers > 1:
+        assert parent_during and all(p == [1] for p in parent_during)
     assert _files(tmp_path / "out") == _files(ref)
 
 
