@@ -9,7 +9,8 @@ Figures, all measured in this run:
   (process start, chunk files, HDF5, release layout and summary included), with the CPU
   seconds of the parent (checks, assembly) and of the workers: CPU ms per frame that grow
   with the second worker mean the cores are slower together (shared caches, SMT siblings,
-  other load), not that the run waits; the load average before each run is printed;
+  other load), not that the run waits; the load average before each run is printed
+  (every figure with one BLAS thread per process, as `generate` runs);
 - baseline: the same frames done plainly: `body.forward` at sweep start and end,
   every ray of the frame cast (`cull=False`), same noise and crop;
 - memory: peak RSS growth (and tracemalloc's peak) of `assemble` writing the split
@@ -34,6 +35,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 
 def _config(clip_path: Path, sequences: int, frames: int, **extra):
@@ -265,7 +267,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         clip = make_walk(Path(tmp) / "walk.npz", frames / 10.0 + 1.0)
         cfg = _config(clip, seqs, frames)
-        seq = bench_sequence(cfg, repeat)
+        # One BLAS thread, as `generate` runs its sequences (simulate/run.py, _thread_env).
+        with threadpool_limits(1):
+            seq = bench_sequence(cfg, repeat)
         print("sequence:", json.dumps(seq))
         # The 2-core figure: one worker process per core, as a dataset run uses them. Worker
         # start-up (imports, the body model) costs seconds, too much for a quick run's frames.
@@ -277,7 +281,8 @@ def main() -> None:
             print(f"end_to_end_2_workers frames_per_s={runs[2]['frames_per_s']:.0f} "
                   f"ratio_vs_1_worker={runs[2]['frames_per_s'] / runs[1]['frames_per_s']:.2f} "
                   f"cpu_per_frame_ratio={runs[2]['cpu_ms_per_frame'] / runs[1]['cpu_ms_per_frame']:.2f}")
-        base = bench_plain(cfg, plain)
+        with threadpool_limits(1):
+            base = bench_plain(cfg, plain)
         print("plain:", json.dumps(base))
         mem = bench_memory(_config(clip, mem_seqs, frames), Path(tmp))
         print("memory:", json.dumps(mem))
