@@ -10,6 +10,9 @@ $(STAMP): pyproject.toml constraints.txt simulate/_cast.c
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -c constraints.txt -e ".[test]"
+	@# The compiled helper is optional, and pip says nothing when it fails to build.
+	@$(VENV)/bin/python -c "import simulate._cast" 2>/dev/null || echo "note: simulate/_cast.c did not \
+	compile (no C compiler?): the simulator runs its numpy paths, with the same results, more slowly"
 	@touch $(STAMP)
 
 demo: $(STAMP)

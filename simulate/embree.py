@@ -38,10 +38,9 @@ from functools import lru_cache
 
 import numpy as np
 
-try:
-    from simulate import _cast
-except ImportError:     # not built (e.g. a source tree never installed): the numpy path
-    _cast = None
+from simulate.compiled import helper
+
+_cast = helper("intersect16")
 
 # Enum values from Embree 4's public headers (rtcore_common.h, rtcore_buffer.h, ...).
 _RTC_BUFFER_TYPE_INDEX = 0

@@ -18,17 +18,11 @@ import math
 
 import numpy as np
 
+from simulate.compiled import helper
 from simulate.embree import INVALID_ID, Scene
 from simulate.sensors import Sensor
 
-try:    # the compiled helper (simulate/_cast.c)
-    from simulate import _cast as _compiled
-except ImportError:  # pragma: no cover - a build without a C compiler
-    _compiled = None
-# A helper built from an older _cast.c (not rebuilt since) lacks these: numpy then.
-_NEEDS = ("max_step2", "keyframe_pass", "window", "spin_azimuth", "spin_rays")
-if _compiled is not None and not all(hasattr(_compiled, f) for f in _NEEDS):
-    _compiled = None
+_compiled = helper("max_step2", "keyframe_pass", "window", "spin_azimuth", "spin_rays")
 
 TWO_PI = 2.0 * np.pi
 

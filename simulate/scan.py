@@ -20,17 +20,12 @@ import numpy as np
 
 from common.errors import InputError
 from simulate import noise as nz
+from simulate.compiled import helper
 from simulate.embree import INVALID_ID, Scene
 from simulate.raycast import Keyframes, Rays, cast_rolling, culled_rays, frame_rays
 from simulate.sensors import Sensor
 
-try:    # the compiled helper (simulate/_cast.c); without it the same numbers come from numpy
-    from simulate import _cast as _compiled
-except ImportError:  # pragma: no cover - a build without a C compiler
-    _compiled = None
-# A helper built from an older _cast.c (not rebuilt since) lacks these: numpy then.
-if _compiled is not None and not all(hasattr(_compiled, f) for f in ("perturb", "mix", "refine")):
-    _compiled = None
+_compiled = helper("perturb", "mix", "refine")
 
 # Rolling-shutter bins: no vertex moves more than this between a ray's firing
 # time and the time its bin was cast at (a third of a typical 3 cm range sigma).

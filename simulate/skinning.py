@@ -24,14 +24,12 @@ import numpy as np
 import numpy.typing as npt
 
 from motions import lbs
+from simulate.compiled import helper
 
 if TYPE_CHECKING:
     import scipy.sparse
 
-try:
-    from simulate import _cast
-except ImportError:     # not built: scipy's product and a copy per frame in the scanner
-    _cast = None
+_cast = helper("skin")       # None: scipy's product and a copy per frame in the scanner
 
 
 # Facts about a body's arrays, by the array's identity (held, so that an id is not reused):
