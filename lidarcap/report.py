@@ -11,17 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common.atomic import atomic_path  # noqa: E402
-from common.version import package_version  # noqa: E402
+from common.figures import save_png  # noqa: E402
 
 
 def save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight",
-                    metadata={"Software": f"lidarcap-synth {package_version()}"})
-    plt.close(fig)
-    return path
+    return save_png(fig, path, dpi=110, bbox_inches="tight")
 
 
 def training_curves(runs: list[dict], path: str | Path) -> Path:

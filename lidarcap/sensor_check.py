@@ -42,7 +42,6 @@ LiDARHuman26M) with the dataset's published mean and range (docs/realism.md).
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 from pathlib import Path
@@ -51,6 +50,7 @@ import numpy as np
 
 from common.atomic import write_bytes, write_text
 from common.errors import InputError
+from common.figures import png_bytes
 
 # Sensor height above the ground when the file does not record it (m).
 DEFAULT_HEIGHTS = {"velodyne-hdl-64e": 1.73, "waymo-top": 2.18}
@@ -381,10 +381,7 @@ def plot_curves(real: dict, sim_d: np.ndarray, sim_c: np.ndarray, bins_real: lis
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def sensor_check(real_path: str | Path, sensor_name: str, out: str | Path, *, height: float | None = None,
@@ -622,7 +619,4 @@ def _plot_spread(counts: np.ndarray, dist: np.ndarray, w: np.ndarray, report: di
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)

@@ -19,6 +19,7 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from common.atomic import atomic_path  # noqa: E402
+from common.figures import png_bytes  # noqa: E402
 
 # (screen right, screen up) in SMPL's frame: Y up, body facing +Z, +X = subject's left.
 SMPL_VIEWS = {
@@ -123,11 +124,7 @@ def render_body_gif(vertices: np.ndarray, faces: np.ndarray, path: str | Path, f
             ax.set_yticks([])
             ax.set_title(view, fontsize=8)
         fig.suptitle(f"{title}  [{k + 1}/{len(vertices)}]", fontsize=8)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=70)
-        plt.close(fig)
-        buf.seek(0)
-        images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE))
+        images.append(Image.open(io.BytesIO(png_bytes(fig, dpi=70))).convert("P", palette=Image.ADAPTIVE))
     path = Path(path)
     with atomic_path(path) as tmp:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],

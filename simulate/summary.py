@@ -6,8 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.atomic import atomic_path
-from common.version import package_version
+from common.figures import save_png
 
 
 def points_by_distance(counts: np.ndarray, distance: np.ndarray, edges: list[float]) -> list[dict]:
@@ -31,12 +30,6 @@ def split_stats(counts: np.ndarray, distance: np.ndarray, edges: list[float]) ->
                    distance_mean=float(distance.mean()))
     out["by_distance"] = points_by_distance(counts, distance, edges)
     return out
-
-
-def _save(fig, path: Path) -> None:
-    # The package version instead of matplotlib's: the same inputs give the same bytes.
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": f"lidarcap-synth {package_version()}"})
 
 
 def plot_points(data: dict[str, tuple[np.ndarray, np.ndarray]], edges: list[float], path: str | Path) -> None:
@@ -64,8 +57,7 @@ def plot_points(data: dict[str, tuple[np.ndarray, np.ndarray]], edges: list[floa
     ax1.set_ylabel("points per frame")
     ax1.legend()
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    save_png(fig, path, dpi=110)
 
 
 def plot_scans(examples: list[dict], path: str | Path) -> None:
@@ -74,11 +66,7 @@ def plot_scans(examples: list[dict], path: str | Path) -> None:
     An example holds `points` (N, 3), `vertices` (V, 3) in the sensor frame, `up`
     (the site's vertical in the sensor frame) and a `title`.
     """
-    import matplotlib.pyplot as plt
-
-    fig = scans_figure(examples)
-    _save(fig, path)
-    plt.close(fig)
+    save_png(scans_figure(examples), path, dpi=110)
 
 
 def scans_figure(examples: list[dict]):

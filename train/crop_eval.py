@@ -35,7 +35,6 @@ keep the bearing) and per_frame.npz.
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 from pathlib import Path
 from typing import Sequence
@@ -44,6 +43,7 @@ import numpy as np
 
 from common.atomic import atomic_path, write_bytes, write_text
 from common.errors import InputError
+from common.figures import png_bytes
 from common.version import package_version
 from train.windows import DataConfig, WindowDataset, load_split
 from train.metrics import M_TO_MM, mpjpe, pck
@@ -171,10 +171,7 @@ def render_overlays(frames: list[dict], faces: np.ndarray, title: str) -> bytes:
             ax.set_yticks([])
     fig.suptitle(title, fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def evaluate_crops(checkpoint: str | Path, data: Sequence[str | Path], out: str | Path, *,

@@ -21,7 +21,6 @@ metrics.json names the joints scored here and those the model was trained on.
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 from pathlib import Path
 from typing import Sequence
@@ -30,6 +29,7 @@ import numpy as np
 
 from common.atomic import atomic_path, write_bytes, write_text
 from common.config import to_dict
+from common.figures import png_bytes
 from common.version import package_version
 
 # Paper Table 1 column order and headers.
@@ -89,10 +89,7 @@ def plot_per_distance(bins: list[dict], title: str) -> bytes:
     ax.legend(loc="upper left", ncol=2)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def collect_poses(model, ds, batch_size: int, device, amp: bool = False,
