@@ -160,21 +160,21 @@ def ratio_bars(ratios: np.ndarray, rows: list[str], cols: list[str], path: str |
 def generalization(points_per_person: list[float], curves: dict[str, np.ndarray], cols: list[str],
                    references: dict[str, list[float]], path: str | Path) -> Path:
     """MPJPE against the test sensor's mean points per person, one curve per training
-    recipe, and reference curves (e.g. the mean-pose baseline) dashed in grey."""
+    recipe (the first, trained on the test sensor itself, drawn thicker), and reference
+    curves (e.g. the mean-pose baseline) dashed in grey."""
     order = np.argsort(points_per_person)
     x = np.asarray(points_per_person)[order]
     fig, ax = plt.subplots(figsize=(8.5, 4.5))
-    for name, y in curves.items():
-        ax.plot(x, np.asarray(y)[order], "o-", label=name, linewidth=2.2 if "test sensor" in name else 1.2)
+    for k, (name, y) in enumerate(curves.items()):
+        ax.plot(x, np.asarray(y)[order], "o-", label=name, linewidth=2.2 if k == 0 else 1.2)
     for k, (name, y) in enumerate(references.items()):
         ax.plot(x, np.asarray(y)[order], "s--", color=str(0.3 + 0.2 * k), label=name)
-    for xi, c in zip(x, np.asarray(cols)[order]):
-        ax.annotate(c, (xi, 1), xycoords=("data", "axes fraction"), xytext=(0, -4), textcoords="offset points",
-                    rotation=90, fontsize=7, ha="center", va="top", color="0.4")
+    # The sensors' names on an axis of their own above the frame, where no curve runs.
+    top = ax.secondary_xaxis("top")
+    top.set_xticks(x, labels=list(np.asarray(cols)[order]), rotation=25, fontsize=7, ha="left", color="0.3")
     ax.set_xlabel("test sensor: mean points per person")
     ax.set_ylabel("MPJPE on the test sensor (mm)")
     ax.grid(alpha=0.3)
-    # Outside the axes: inside it would cover the sensors' names along the top.
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("generalization across beam patterns")
     return save(fig, path)
