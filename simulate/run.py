@@ -58,8 +58,8 @@ def _one_thread() -> None:
 
     A forked worker keeps the pools numpy and scipy built at import (one thread per core),
     whatever the environment says by then, and the spinning threads of two workers fight
-    over the cores: measured on 2 cores, two workers spent 2.06 ms of CPU per frame
-    instead of 1.57 and made 873 instead of 1111 frames/s.
+    over the cores: measured on 2 cores, two workers spent 2.19 ms of CPU per frame
+    instead of 1.57 and made 871 instead of 1213 frames/s (docs/scaling.md).
     """
     from threadpoolctl import threadpool_limits
 
