@@ -6,7 +6,11 @@ Figures, all measured in this run:
   labels, 512-point fix), with a breakdown by stage; the motion clip is made once
   beforehand and read from a file, so clip synthesis is not counted;
 - generate: frames/s of a whole `generate` run (32 sequences) with 1 and with 2 worker processes
-  (process start, chunk files, HDF5, release layout and summary included), with the CPU
+  (process start, chunk files, HDF5, release layout and summary included), `--repeats`
+  times each, alternating; the summary line takes each count's fastest run, as timeit
+  does, and also gives the medians: on a shared VM the same code's speed varies by a
+  third from one run to the next (other tenants), which the fastest run is least
+  affected by. Each run also gives the CPU
   seconds of the parent (checks, assembly) and of the workers: CPU ms per frame that grow
   with the second worker mean the cores are slower together (shared caches, SMT siblings,
   other load), not that the run waits; the load average before each run is printed
@@ -261,7 +265,11 @@ def bench_memory(cfg, tmp: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a short run (under 30 s)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="generate runs per worker count, alternating (default 3)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats: expected at least 1, got {args.repeats}")
     seqs, frames, repeat, plain, mem_seqs = (2, 100, 1, 20, 12) if args.quick else (8, 250, 2, 100, 48)
     print(f"# cpu cores: {os.cpu_count()}; quick: {args.quick}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -275,12 +283,18 @@ def main() -> None:
         # start-up (imports, the body model) costs seconds, too much for a quick run's frames.
         # 32 sequences, so the start-up is a small share of a run.
         if not args.quick:
-            runs = {w: bench_generate(_config(clip, 4 * seqs, frames), workers=w) for w in (1, 2)}
-            for r in runs.values():
-                print("generate:", json.dumps(r))
-            print(f"end_to_end_2_workers frames_per_s={runs[2]['frames_per_s']:.0f} "
-                  f"ratio_vs_1_worker={runs[2]['frames_per_s'] / runs[1]['frames_per_s']:.2f} "
-                  f"cpu_per_frame_ratio={runs[2]['cpu_ms_per_frame'] / runs[1]['cpu_ms_per_frame']:.2f}")
+            runs: dict[int, list[dict]] = {1: [], 2: []}
+            for _ in range(args.repeats):
+                for w in (1, 2):
+                    runs[w].append(bench_generate(_config(clip, 4 * seqs, frames), workers=w))
+                    print("generate:", json.dumps(runs[w][-1]))
+            best = {w: max(r, key=lambda x: x["frames_per_s"]) for w, r in runs.items()}
+            median = {w: float(np.median([x["frames_per_s"] for x in r])) for w, r in runs.items()}
+            print(f"end_to_end_2_workers frames_per_s={best[2]['frames_per_s']:.0f} "
+                  f"ratio_vs_1_worker={best[2]['frames_per_s'] / best[1]['frames_per_s']:.2f} "
+                  f"cpu_per_frame_ratio={best[2]['cpu_ms_per_frame'] / best[1]['cpu_ms_per_frame']:.2f} "
+                  f"(fastest of {args.repeats}; medians: 2 workers {median[2]:.0f}, 1 worker {median[1]:.0f}, "
+                  f"ratio {median[2] / median[1]:.2f})")
         with threadpool_limits(1):
             base = bench_plain(cfg, plain)
         print("plain:", json.dumps(base))
