@@ -4,6 +4,7 @@ to the single-process bytes. (Forked workers inherit the monkeypatches made here
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import time
 
@@ -82,7 +83,7 @@ def test_sequences_run_blas_single_threaded_and_the_caller_gets_its_pools_back(s
     real = run.simulate_sequence
 
     def recording(ctx, plan):
-        (seen / f"{plan.index}.txt").write_text(repr(_blas_threads()))
+        (seen / f"{plan.index}.json").write_text(json.dumps(_blas_threads()))
         return real(ctx, plan)
     monkeypatch.setattr(run, "simulate_sequence", recording)
     parent_during = []
@@ -97,7 +98,7 @@ def test_sequences_run_blas_single_threaded_and_the_caller_gets_its_pools_back(s
         generate(cfg, tmp_path / "out", workers=workers, progress=False)
         after = _blas_threads()
     assert before == after == [2]
-    sequences = [eval(p.read_text()) for p in sorted(seen.iterdir())]
+    sequences = [json.loads(p.read_text()) for p in sorted(seen.iterdir())]
     assert len(sequences) == 3 and all(w == [1] for w in sequences)
     if workers > 1:
         assert parent_during and all(p == [1] for p in parent_during)
