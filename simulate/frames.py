@@ -14,6 +14,7 @@ import numpy as np
 
 from common.errors import InputError
 from motions.mjcf import WORLD_FROM_SMPL
+from simulate.memo import ByIdentity
 from motions.rotations import (axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle,
                                quaternion_slerp, quaternion_to_axis_angle)
 
@@ -49,19 +50,15 @@ def sample_clip(pose: np.ndarray, trans: np.ndarray, fps: float,
 
 # The quaternions of recent clips' poses: a sequence samples its clip four times or more
 # (sweep starts and ends, keyframes, labels), and converting a whole clip took a third of
-# each call. Entries hold the pose array and a copy of its values, so neither a reused
-# id() nor an array changed in place can hand out another clip's quaternions.
-_QUATERNIONS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+# each call. Each entry keeps a copy of the poses, so an array changed in place cannot
+# hand out the quaternions of its old values.
+_QUATERNIONS: ByIdentity[tuple[np.ndarray, np.ndarray]] = ByIdentity(4)
 
 
 def _clip_quaternions(pose: np.ndarray) -> np.ndarray:
     """(T, 24, 4) quaternions of a (T, 72) float64 pose array."""
-    hit = _QUATERNIONS.get(id(pose))
-    if hit is None or hit[0] is not pose or not np.array_equal(hit[1], pose):
-        if len(_QUATERNIONS) >= 4:
-            _QUATERNIONS.pop(next(iter(_QUATERNIONS)))
-        hit = _QUATERNIONS[id(pose)] = (pose, pose.copy(), axis_angle_to_quaternion(pose.reshape(len(pose), 24, 3)))
-    return hit[2]
+    return _QUATERNIONS.get(pose, lambda p: (p.copy(), axis_angle_to_quaternion(p.reshape(len(p), 24, 3))),
+                            valid=lambda kept: np.array_equal(kept[0], pose))[1]
 
 
 def transform_smpl(pose: np.ndarray, trans: np.ndarray, root_joint: np.ndarray,

@@ -21,6 +21,7 @@ import numpy as np
 from common.errors import InputError
 from simulate import noise as nz
 from simulate.compiled import helper
+from simulate.memo import ByIdentity
 from simulate.embree import INVALID_ID, Scene
 from simulate.raycast import Keyframes, Rays, cast_rolling, culled_rays, frame_rays
 from simulate.sensors import Sensor
@@ -458,20 +459,8 @@ def _laser_bias(sensor: Sensor, cfg: nz.NoiseConfig) -> np.ndarray:
 
 
 # Per-frame work on ~100 rays costs ~1 us per numpy call, so what depends only on the
-# sensor or the noise settings is derived once per object (held here, so that its id
-# is not reused while cached).
+# sensor or the noise settings is derived once per object.
 _MAX_CACHED = 8
-
-
-def _cached(cache: "OrderedDict[int, tuple]", obj: Any, build):
-    hit = cache.get(id(obj))
-    if hit is not None and hit[0] is obj:
-        return hit[1]
-    value = build(obj)
-    cache[id(obj)] = (obj, value)
-    while len(cache) > _MAX_CACHED:
-        cache.popitem(last=False)
-    return value
 
 
 class _SensorConstants:
@@ -498,11 +487,11 @@ class _SensorConstants:
         return self._split(_check_pose(pose) @ self.matrix)
 
 
-_SENSORS: "OrderedDict[int, tuple]" = OrderedDict()
+_SENSORS: ByIdentity[_SensorConstants] = ByIdentity(_MAX_CACHED)
 
 
 def _sensor_constants(sensor: Sensor) -> _SensorConstants:
-    return _cached(_SENSORS, sensor, _SensorConstants)
+    return _SENSORS.get(sensor, _SensorConstants)
 
 
 class _Footprint:
@@ -544,12 +533,12 @@ class _Footprint:
         return self._bias[1]
 
 
-_FOOTPRINTS: "OrderedDict[int, tuple]" = OrderedDict()
+_FOOTPRINTS: ByIdentity[_Footprint] = ByIdentity(_MAX_CACHED)
 _NO_NOISE = _Footprint(None)
 
 
 def _footprint(cfg: nz.NoiseConfig | None) -> _Footprint:
-    return _NO_NOISE if cfg is None else _cached(_FOOTPRINTS, cfg, _Footprint)
+    return _NO_NOISE if cfg is None else _FOOTPRINTS.get(cfg, _Footprint)
 
 
 _WARNED_Y_UP = False

@@ -17,7 +17,6 @@ gives scipy's bits, checked once per body model.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -25,6 +24,7 @@ import numpy.typing as npt
 
 from motions import lbs
 from simulate.compiled import helper
+from simulate.memo import ByIdentity
 
 if TYPE_CHECKING:
     import scipy.sparse
@@ -32,19 +32,11 @@ if TYPE_CHECKING:
 _cast = helper("skin")       # None: scipy's product and a copy per frame in the scanner
 
 
-# Facts about a body's arrays, by the array's identity (held, so that an id is not reused):
-# every skinner of a run shares one body, and scanning its (V, 3, 207) pose correctives
-# took 5 ms of each skinner, the compiled-product check 5 ms more.
-_BY_ARRAY: dict[tuple[str, int], tuple[np.ndarray, bool]] = {}
-
-
-def _by_array(what: str, array: np.ndarray, compute: Callable[[], bool]) -> bool:
-    hit = _BY_ARRAY.get((what, id(array)))
-    if hit is None or hit[0] is not array:
-        if len(_BY_ARRAY) >= 8:
-            _BY_ARRAY.pop(next(iter(_BY_ARRAY)))
-        hit = _BY_ARRAY[what, id(array)] = (array, compute())
-    return hit[1]
+# Facts about a body's arrays, by the array: every skinner of a run shares one body, and
+# scanning its (V, 3, 207) pose correctives took 5 ms of each skinner, the compiled-product
+# check 5 ms more.
+_HAS_CORRECTIVES: ByIdentity[bool] = ByIdentity(8)      # by posedirs
+_COMPILED_MATCHES: ByIdentity[bool] = ByIdentity(8)     # by weights
 
 
 def blend_with_residual(weights: np.ndarray, points: np.ndarray,
@@ -85,7 +77,7 @@ class FixedShapeSkinner:
         self.betas = np.zeros(body.num_betas) if betas is None else np.asarray(betas, dtype=np.float64)
         d = body.data
         self.num_vertices = d.num_vertices
-        self.exact = _by_array("correctives", d.posedirs, lambda: bool(np.any(d.posedirs)))
+        self.exact = _HAS_CORRECTIVES.get(d.posedirs, lambda posedirs: bool(np.any(posedirs)))
         shaped = lbs.shaped_template(d.v_template, d.shapedirs, np.pad(self.betas, (0, d.num_betas - len(self.betas))))
         self.rest_joints = d.J_regressor @ shaped
         self.parents = d.parents
@@ -102,7 +94,7 @@ class FixedShapeSkinner:
         order of the operations."""
         if _cast is None or self.dtype != np.float32 or self.Q.indices.dtype != np.int32:
             return False
-        return _by_array("compiled", self.body.data.weights, self._check_compiled)
+        return _COMPILED_MATCHES.get(self.body.data.weights, lambda _: self._check_compiled())
 
     def _check_compiled(self) -> bool:
         gen = np.random.default_rng(0)
