@@ -395,6 +395,11 @@ def _first_variants(cells: list) -> dict[str, Any]:
     return out
 
 
+def _variant_means(metrics: dict[str, list[dict]], key: str) -> dict[str, float]:
+    """Variant label -> the mean of `key` over its seeds' metrics."""
+    return {label: float(np.mean([m[key] for m in ms])) for label, ms in metrics.items()}
+
+
 def _rank_lines(cfg: AblationStudyConfig, metrics: dict[str, list[dict]]) -> list[str]:
     """Whether the first variant has the lowest mean of each metric, said plainly."""
     if len(metrics) < 2:
@@ -402,7 +407,7 @@ def _rank_lines(cfg: AblationStudyConfig, metrics: dict[str, list[dict]]) -> lis
     first = next(iter(cfg.variants))
     lost = []
     for key, head in ABLATION_METRICS:
-        means = {label: float(np.mean([m[key] for m in ms])) for label, ms in metrics.items()}
+        means = _variant_means(metrics, key)
         best = min(means, key=means.get)
         if best != first:
             lost.append(f"{head.split(' (')[0]} ({best}: {means[best]:.1f} against {means[first]:.1f})")
@@ -473,7 +478,7 @@ def _ablation_grid_report(cfg, cells, models, evals, data, folder: Path, runner:
                     f"{m['mpjpe']:.1f}" for m in ms) + " |")
             ranks = {}
             for key, _ in ABLATION_METRICS:
-                means = {label: float(np.mean([m[key] for m in ms])) for label, ms in cell.items()}
+                means = _variant_means(cell, key)
                 order = sorted(means, key=means.get)
                 ranks[key] = {"rank": order.index(first) + 1, "best": order[0],
                               "gap_to_best_other": means[first] - min(v for k, v in means.items() if k != first)
@@ -490,7 +495,7 @@ def _ablation_grid_report(cfg, cells, models, evals, data, folder: Path, runner:
               for s in summary]
     largest = {m: grid[(m, max(cfg.fractions))] for m in model_names}
     for m in model_names:
-        lines += [f"", f"At the most data, model {m or '-'}:"] + _rank_lines(cfg, largest[m])[1:]
+        lines += ["", f"At the most data, model {m or '-'}:"] + _rank_lines(cfg, largest[m])[1:]
     _ablation_plot(cfg, model_names, grid, windows, baseline, folder / "ablation_scaling.png", report)
     lines += ["", "![scaling](ablation_scaling.png)", *_grouping_lines(_first_variants(cells), data), "",
               f"Stages {sum(runner.timings.values()) / 60:.1f} min (cached ones count the time they took "
