@@ -245,7 +245,8 @@ def grouping_statistics(points: torch.Tensor, levels: list[dict]) -> list[dict]:
             _, ident = torch.unique(xyz.reshape(-1, 3), dim=0, return_inverse=True)
             ident = ident.reshape(xyz.shape[:2])
             centre_idx = farthest_point_sample(xyz, spec["npoint"])
-            idx = ball_query(xyz, gather_points(xyz, centre_idx), spec["radius"], spec["nsample"])
+            centres = gather_points(xyz, centre_idx)
+            idx = ball_query(xyz, centres, spec["radius"], spec["nsample"])
             per_group = _distinct_per_row(torch.gather(ident[:, None, :].expand(-1, idx.shape[1], -1), 2, idx))
             out.append({"npoint": spec["npoint"], "radius": spec["radius"], "nsample": spec["nsample"],
                         "distinct_input_points": float(_distinct_per_row(ident).float().mean()),
@@ -253,7 +254,7 @@ def grouping_statistics(points: torch.Tensor, levels: list[dict]) -> list[dict]:
                         "distinct_per_group": float(per_group.float().mean()),
                         "single_point_groups": float((per_group == 1).float().mean()),
                         "padded_slots": float(1.0 - per_group.float().mean() / spec["nsample"])})
-            xyz = gather_points(xyz, centre_idx)
+            xyz = centres
     return out
 
 
