@@ -227,7 +227,7 @@ def run_sensors(cfg: SensorStudyConfig, executor: RayExecutor | None = None) -> 
     sep = "|---|" + "---:|" * len(names)
     lines = [head, sep]
     lines += [f"| {a} | " + " | ".join(f"{v:.1f}" for v in row) + " |" for a, row in zip(rows, matrix)]
-    lines += [f"| mean-pose baseline | " + " | ".join(f"{v:.1f}" for v in baseline) + " |"]
+    lines += ["| mean-pose baseline | " + " | ".join(f"{v:.1f}" for v in baseline) + " |"]
     lines += ["", "MPJPE in mm (root-aligned, β = 0, unpadded test frames). Rows: trained on that sensor; "
               f"'{MIXTURE}': trained on a mixture of the other sensors (the column's sensor never seen); "
               f"'{MIXTURE_ALL}': trained on a mixture of all of them.", "", "![matrix](sensor_matrix.png)", "",
