@@ -31,7 +31,7 @@ import os
 import re
 import tempfile
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import Iterable, Iterator, Mapping, Sequence
 
 import h5py
 import numpy as np
@@ -85,6 +85,72 @@ RAGGED_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
     "raw_intensity": ((), "float32"),
     "raw_label": ((), "int32"),   # geometry id of each crop point (0 = the subject)
 }
+
+
+
+class Ragged(Sequence):
+    """n per-frame arrays held as the split files store them: one flat (M, ...) array and
+    n + 1 row offsets from 0 to M. Frame i is `flat[offsets[i]:offsets[i + 1]]` (a view).
+
+    Chunks, padding and the split writer pass a sequence's crops in this form: as lists of
+    per-frame arrays they were split into ~1,500 views per sequence and joined again, 15 %
+    of the assembly's time.
+    """
+
+    def __init__(self, flat: np.ndarray, offsets: np.ndarray):
+        self.flat = flat
+        self.offsets = offsets
+
+    @classmethod
+    def from_rows(cls, rows: Iterable[np.ndarray], shape: tuple[int, ...], dtype, what: str) -> "Ragged":
+        """Per-frame arrays, each reshaped to rows of `shape` in `dtype`; InputError naming
+        `what` for one that does not fit."""
+        arrays = []
+        for i, r in enumerate(rows):
+            r = np.asarray(r, dtype=dtype)
+            size = int(np.prod(shape))
+            if r.size % size:
+                raise InputError(f"{what}: frame {i} has {r.size} values, not rows of shape {shape}")
+            arrays.append(r.reshape((-1,) + shape))
+        offsets = np.zeros(len(arrays) + 1, np.int64)
+        np.cumsum([len(r) for r in arrays], out=offsets[1:])
+        flat = np.concatenate(arrays) if arrays else np.zeros((0,) + shape, dtype)
+        return cls(flat, offsets)
+
+    @classmethod
+    def join(cls, parts: Sequence["Ragged"]) -> "Ragged":
+        """The frames of `parts`, in order."""
+        if len(parts) == 1:
+            return parts[0]
+        starts = np.cumsum([0] + [len(p.flat) for p in parts[:-1]])
+        offsets = np.concatenate([np.zeros(1, np.int64)] + [p.offsets[1:] + s for p, s in zip(parts, starts)])
+        return cls(np.concatenate([p.flat for p in parts]), offsets)
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if not isinstance(i, (int, np.integer)):
+            raise TypeError(f"Ragged frames are indexed by one integer, not {type(i).__name__}")
+        i = range(len(self))[i]
+        return self.flat[self.offsets[i]:self.offsets[i + 1]]
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        off = self.offsets.tolist()
+        return (self.flat[a:b] for a, b in zip(off[:-1], off[1:]))
+
+    def lengths(self) -> np.ndarray:
+        """(n,) rows per frame."""
+        return np.diff(self.offsets)
+
+    def take(self, frames: np.ndarray) -> "Ragged":
+        """Frames `frames` (indices, repeats allowed) in that order, as one gather."""
+        frames = np.asarray(frames, dtype=np.int64)
+        sizes = self.lengths()[frames]
+        offsets = np.zeros(len(frames) + 1, np.int64)
+        np.cumsum(sizes, out=offsets[1:])
+        rows = np.repeat(self.offsets[frames] - offsets[:-1], sizes) + np.arange(offsets[-1])
+        return Ragged(self.flat[rows], offsets)
 
 
 # A sequence name becomes a folder of the release layout (labels/3d/*/<name>/) and a line
@@ -156,6 +222,11 @@ def pad_to_windows(n_frames: int, seq_len: int = SEQ_LEN) -> np.ndarray:
 # 1 MiB chunks (8000 frames of point_clouds). The chunk shape depends on nothing but the
 # row shape, so the same blocks give the same bytes.
 CHUNK_BYTES = 1 << 16
+# SplitWriter buffers appended blocks up to this size (about 750 frames of the official
+# keys and the crops) and writes them in one piece. Assembling 32 sequences of 250 frames
+# took 0.100 ms of CPU per frame writing each sequence alone, 0.076 ms with this and the
+# crops kept flat (Ragged).
+FLUSH_BYTES = 16 << 20
 
 
 # The values a per-point label may take (stored as float64, like the official dump).
@@ -189,7 +260,7 @@ class SplitWriter:
     """Write one split file block by block, atomically.
 
     Use as a context manager; each `append` adds the rows of one block (e.g. one padded
-    sequence) to every dataset. On a clean exit the attributes in `attrs` (which may be
+    sequence) to every dataset, buffered up to FLUSH_BYTES. On a clean exit the attributes in `attrs` (which may be
     changed until then) are written and the file is renamed into place; on an exception
     nothing appears at `path`. Every block must hold the same datasets as the first.
     """
@@ -202,6 +273,8 @@ class SplitWriter:
         self._atomic: contextlib.AbstractContextManager[Path] | None = None
         self._h5: h5py.File | None = None
         self._ds: dict[str, h5py.Dataset] = {}
+        self._pending: list[tuple[dict[str, np.ndarray], dict[str, Ragged]]] = []
+        self._pending_bytes = 0
 
     def __enter__(self) -> SplitWriter:
         self._atomic = atomic_path(self.path)
@@ -223,6 +296,7 @@ class SplitWriter:
             try:
                 if self._keys is None:
                     raise InputError(f"{self.path}: no frames were written")
+                self._flush()
                 for k, v in self.attrs.items():
                     self._h5.attrs[k] = v
                 self._h5.close()
@@ -235,6 +309,7 @@ class SplitWriter:
         # Before the datasets are let go: dropping the last reference to one flushes it.
         self._discard()
         self._ds.clear()
+        self._pending.clear()
         # atomic_path removes the temporary file and raises `err` again (or the same error
         # naming self.path); returning False re-raises an error of the `with` block.
         atomic.__exit__(type(err), err, err.__traceback__)
@@ -260,9 +335,12 @@ class SplitWriter:
             h5.close()
 
     def append(self, frames: Mapping[str, np.ndarray],
-               ragged: Mapping[str, Iterable[np.ndarray]] | None = None) -> None:
+               ragged: Mapping[str, Ragged | Iterable[np.ndarray]] | None = None) -> None:
         """Add one block: every official key with n rows, optional EXTRA_KEYS, and
-        RAGGED_KEYS names mapped to n per-frame arrays."""
+        RAGGED_KEYS names mapped to n per-frame arrays (a `Ragged` or any iterable).
+
+        Blocks are copied, checked and buffered; they reach the file FLUSH_BYTES at a time
+        (and at the end), so the file's bytes depend on the blocks alone."""
         if self._h5 is None:
             raise RuntimeError("SplitWriter.append outside its `with` block")
         where = str(self.path)
@@ -277,23 +355,28 @@ class SplitWriter:
         # The whole block is checked before any of it is written.
         block: dict[str, np.ndarray] = {}
         for key, shape in OFFICIAL_KEYS.items():
-            block[key] = np.asarray(frames[key], dtype=np.float64)
+            block[key] = np.array(frames[key], dtype=np.float64)
             check_rows(key, block[key], shape, n, where, self.rows)
         for key, arr in frames.items():
             if key in EXTRA_KEYS:
                 shape, dtype = EXTRA_KEYS[key]
-                block[key] = np.asarray(arr).astype(dtype)
+                block[key] = np.array(arr, dtype=dtype)
                 check_rows(key, block[key], shape, n, where, self.rows)
-        flat: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        flat: dict[str, Ragged] = {}
         for key, rows in (ragged or {}).items():
             if key not in RAGGED_KEYS:
                 raise InputError(f"{where}: unknown ragged dataset '{key}'; expected {sorted(RAGGED_KEYS)}")
             shape, dtype = RAGGED_KEYS[key]
-            rows = [np.asarray(r, dtype=dtype).reshape((-1,) + shape) for r in rows]
+            what = f"{where}: ragged dataset '{key}'"
+            if isinstance(rows, Ragged):
+                if rows.flat.shape[1:] != shape:
+                    raise InputError(f"{what}: expected rows of shape {shape}, got {rows.flat.shape[1:]}")
+                rows = Ragged(np.array(rows.flat, dtype=dtype), rows.offsets.copy())
+            else:
+                rows = Ragged.from_rows(rows, shape, dtype, what)
             if len(rows) != n:
-                raise InputError(f"{where}: ragged dataset '{key}': {len(rows)} frames, expected {n}")
-            ends = np.cumsum([len(r) for r in rows], dtype=np.int64)
-            flat[key] = (np.concatenate(rows, axis=0) if rows else np.zeros((0,) + shape, dtype), ends)
+                raise InputError(f"{what}: {len(rows)} frames, expected {n}")
+            flat[key] = rows
         keys = (frozenset(block), frozenset(flat))
         if self._keys is None:
             self._create(block, flat)
@@ -302,15 +385,28 @@ class SplitWriter:
             raise InputError(f"{where}: a block with datasets {sorted(keys[0])} and ragged {sorted(keys[1])} "
                              f"after frames {self.rows}; the first block had {sorted(self._keys[0])} "
                              f"and ragged {sorted(self._keys[1])}")
-        for key, arr in block.items():
-            self._extend(key, arr)
-        for key, (rows, ends) in flat.items():
-            start = self._ds[key].shape[0]
-            self._extend(key, rows)
-            self._extend(f"{key}_offsets", ends + start)
+        self._pending.append((block, flat))
+        self._pending_bytes += sum(a.nbytes for a in block.values()) + sum(
+            r.flat.nbytes + r.offsets.nbytes for r in flat.values())
         self.rows += n
+        if self._pending_bytes >= FLUSH_BYTES:
+            self._flush()
 
-    def _create(self, block: Mapping[str, np.ndarray], flat: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
+    def _flush(self) -> None:
+        """Write the buffered blocks, each dataset in one piece: per h5py call, resizing and
+        writing cost ~0.3 ms whatever the size, as much as the assembly's other work."""
+        blocks, self._pending, self._pending_bytes = self._pending, [], 0
+        if not blocks:
+            return
+        for key in blocks[0][0]:
+            self._extend(key, np.concatenate([b[key] for b, _ in blocks]))
+        for key in blocks[0][1]:
+            rows = Ragged.join([f[key] for _, f in blocks])
+            start = self._ds[key].shape[0]
+            self._extend(key, rows.flat)
+            self._extend(f"{key}_offsets", rows.offsets[1:] + start)
+
+    def _create(self, block: Mapping[str, np.ndarray], flat: Mapping[str, Ragged]) -> None:
         def make(key: str, shape: tuple[int, ...], dtype: np.dtype, data=None) -> None:
             chunk = max(1, CHUNK_BYTES // (np.dtype(dtype).itemsize * int(np.prod(shape))))
             self._ds[key] = self._h5.create_dataset(
@@ -318,8 +414,8 @@ class SplitWriter:
                 maxshape=(None,) + shape, chunks=(chunk,) + shape, track_times=False)
         for key, arr in block.items():
             make(key, arr.shape[1:], arr.dtype)
-        for key, (rows, _) in flat.items():
-            make(key, rows.shape[1:], rows.dtype)
+        for key, rows in flat.items():
+            make(key, rows.flat.shape[1:], rows.flat.dtype)
             make(f"{key}_offsets", (), np.int64, np.zeros(1, np.int64))
 
     def _extend(self, key: str, arr: np.ndarray) -> None:

@@ -21,13 +21,13 @@ from simulate.config import (SPLITS, SimulateConfig, config_text, load_simulate_
 from simulate.outdir import CONFIG_NAME, check_empty, finish, record_run, shard_manifest
 
 
-def _pad(result: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, list]]:
+def _pad(result: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, layout.Ragged]]:
     """One sequence padded to whole T = 16 windows by repeating its last frame (the official dump's rule)."""
     n = len(result["frames"]["pose"])
     idx = layout.pad_to_windows(n)
     frames = {k: v[idx] for k, v in result["frames"].items()}
     frames["is_pad"] = np.arange(len(idx)) >= n
-    ragged = {k: [rows[i] for i in idx] for k, rows in result["ragged"].items()}
+    ragged = {k: rows.take(idx) for k, rows in result["ragged"].items()}
     return frames, ragged
 
 
@@ -60,7 +60,7 @@ def assemble(cfg: SimulateConfig, chunks: dict[int, Path], out: Path) -> dict:
             for plan in (p for p in plans if p.split == split):
                 r = load_chunk(chunks[plan.index], plan)
                 metas.append(r["meta"])
-                sizes = np.array([len(pts) for pts in r["ragged"]["raw_points"]], dtype=int)
+                sizes = r["ragged"]["raw_points"].lengths().astype(int)
                 counts.append(sizes)
                 dist.append(r["frames"]["distance"])
                 if not len(r["frames"]["pose"]):

@@ -26,9 +26,8 @@ def save_chunk(path: Path, result: dict[str, Any]) -> None:
     arrays = {f"f_{k}": v for k, v in result["frames"].items()}
     for k, rows in result["ragged"].items():
         shape, dtype = layout.RAGGED_KEYS[k]
-        rows = [np.asarray(r, dtype=dtype).reshape((-1,) + shape) for r in rows]
-        arrays[f"r_{k}"] = np.concatenate(rows) if rows else np.zeros((0,) + shape, dtype)
-        arrays[f"o_{k}"] = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+        rows = layout.Ragged.from_rows(rows, shape, dtype, f"{path}: ragged '{k}'")
+        arrays[f"r_{k}"], arrays[f"o_{k}"] = rows.flat, rows.offsets
     arrays["meta"] = np.array(json.dumps(result["meta"], sort_keys=True))
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
@@ -93,7 +92,7 @@ def load_chunk(path: Path, plan: SequencePlan | None = None) -> dict[str, Any]:
         if (off.shape != (n + 1,) or off.dtype.kind not in "iu" or off[0] != 0 or off[-1] != len(flat)
                 or np.any(np.diff(off) < 0)):
             raise bad(f"o_{key}", f"{n + 1} increasing offsets from 0 to {len(flat)}", f"shape {off.shape}")
-        ragged[key] = [flat[off[i]:off[i + 1]] for i in range(n)]
+        ragged[key] = layout.Ragged(flat, off.astype(np.int64, copy=False))
     return {"frames": frames, "ragged": ragged, "meta": meta}
 
 

@@ -56,11 +56,12 @@ def check_memory(cfg: SimulateConfig, workers: int = 1, available: int | None = 
     per = MEMORY_COPIES * frame_bytes(cfg)
     for split in SPLITS:
         sc: SplitConfig = getattr(cfg, split)
-        need = sc.frames * per * workers
+        # The split writer's buffer, and its joined copy when it is written.
+        need = sc.frames * per * workers + 2 * layout.FLUSH_BYTES
         if sc.sequences and need > available:
             at_once = f" x {workers} workers" if workers > 1 else ""
             raise ConfigError(
                 f"{split}.frames: {sc.frames} frames in one sequence need about {need / 2**30:.1f} GiB of memory "
                 f"({per / 1024:.0f} KiB a frame{at_once}) while it is simulated, more than the "
                 f"{available / 2**30:.1f} GiB available; use more, shorter sequences ({split}.sequences) "
-                f"of at most {available // (per * workers)} frames")
+                f"of at most {max(0, available - 2 * layout.FLUSH_BYTES) // (per * workers)} frames")

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from common.errors import InputError
-from common.layout import (SplitWriter, check_sequence_name, fix_points_num, frame_points, pad_to_windows, read_split, unfix_points,
+from common import layout
+from common.layout import (Ragged, SplitWriter, check_sequence_name, fix_points_num, frame_points, pad_to_windows, read_split, unfix_points,
                              write_split)
 
 
@@ -98,14 +99,24 @@ def _block(n, rng, offset):
     return frames, ragged
 
 
-def test_split_writer_blocks_equal_numpy_concatenation(tmp_path):
+@pytest.mark.parametrize("flush_bytes", [1, 200_000, layout.FLUSH_BYTES])
+def test_split_writer_blocks_equal_numpy_concatenation(tmp_path, monkeypatch, flush_bytes):
+    # Written block by block, a few blocks at a time, or all at the end.
+    monkeypatch.setattr(layout, "FLUSH_BYTES", flush_bytes)
     rng = np.random.default_rng(6)
     blocks = [_block(n, rng, i) for i, n in enumerate((7, 0, 1, 40, 3))]
+    blocks[2] = (blocks[2][0], {k: Ragged.from_rows(v, (3,) if k == "raw_points" else (), float, k)
+                                for k, v in blocks[2][1].items()})
     path = tmp_path / "s.hdf5"
+    poses = [f["pose"].copy() for f, _ in blocks]
     with SplitWriter(path, {"sensor": "x"}) as w:
         for frames, ragged in blocks:
             w.append(frames, ragged)
+            # The writer keeps copies: the caller may reuse its arrays at once.
+            frames["pose"][:] = np.nan
         w.attrs["sequences"] = "[1, 2]"   # known only at the end
+    for (frames, _), pose in zip(blocks, poses):
+        frames["pose"] = pose
     assert w.rows == 51 and not list(tmp_path.glob("*.part"))
     with h5py.File(path) as h5:   # the official reader's view: flat float64 rows
         for key in ("pose", "shape", "trans", "point_clouds", "points_num", "full_joints", "distance"):
@@ -264,3 +275,47 @@ def test_point_labels_are_validated_on_write_and_read(tmp_path):
     short["body_label"] = short["body_label"][:, :100]
     with pytest.raises(InputError, match=r"'body_label': expected shape \(3, 512\)"):
         write_split(tmp_path / "bad.hdf5", short)
+
+
+def _reference_rows(rows, frames):
+    return [rows[i] for i in frames]
+
+
+def test_ragged_gathers_joins_and_indexes_like_lists_of_frames():
+    rng = np.random.default_rng(12)
+    rows = [rng.normal(size=(int(k), 3)) for k in rng.integers(0, 5, 9)]
+    r = Ragged.from_rows(rows, (3,), np.float64, "x")
+    assert len(r) == 9 and r.flat.shape == (sum(map(len, rows)), 3) and r.offsets[0] == 0
+    np.testing.assert_array_equal(r.lengths(), [len(x) for x in rows])
+    for got, want in zip(r, rows):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(r[-1], rows[-1])
+    with pytest.raises(IndexError):
+        r[9]
+    # Padding repeats the last frame; any gather order and repeats work.
+    for frames in (np.minimum(np.arange(16), 8), np.array([3, 3, 0, 8, 1]), np.zeros(0, int)):
+        got = r.take(frames)
+        want = _reference_rows(rows, frames)
+        assert len(got) == len(want) and got.offsets[-1] == len(got.flat)
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+    parts = [r, Ragged.from_rows([], (3,), np.float64, "x"), r.take([2, 0])]
+    joined = Ragged.join(parts)
+    want = rows + [rows[2], rows[0]]
+    assert len(joined) == len(want)
+    for a, b in zip(joined, want):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(InputError, match=r"crops: frame 1 has 4 values, not rows of shape \(3,\)"):
+        Ragged.from_rows([np.zeros(3), np.zeros(4)], (3,), np.float64, "crops")
+
+
+def test_split_writer_bytes_depend_on_the_blocks_alone(tmp_path):
+    rng = np.random.default_rng(13)
+    blocks = [_block(n, rng, i) for i, n in enumerate((30, 5, 60))]
+    digests = set()
+    for name in ("a.hdf5", "b.hdf5"):
+        with SplitWriter(tmp_path / name, {"sensor": "x"}) as w:
+            for frames, ragged in blocks:
+                w.append(frames, ragged)
+        digests.add((tmp_path / name).read_bytes())
+    assert len(digests) == 1

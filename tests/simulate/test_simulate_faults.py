@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
+from common import layout
 from common.atomic import LOCK_NAME, locked, sweep_temporaries
 from lidarcap.cli import main as cli_main
 from common.config import ConfigError, to_dict
@@ -188,8 +189,10 @@ def test_a_full_disk_is_one_line_and_resume_gives_the_same_bytes(assets, referen
         bad = _cli("simulate", "--config", str(cfg_path), "--out", str(out))
         # Before the fix: a traceback, then a segfault (-11) as HDF5 failed again while closing.
         assert bad.returncode == 1, bad.stderr
-        target = out / "lidarcap_train.hdf5"
-        assert _errors(bad.stderr) == [f"lidarcap: error: no space left on {target} (No space left on device)"]
+        # The split file's rows are buffered, so the first file to fill may be a release file.
+        err = _errors(bad.stderr)
+        assert len(err) == 1 and err[0].startswith(f"lidarcap: error: no space left on {out}/"), err
+        assert err[0].endswith(" (No space left on device)")
         # Nothing half-written: the chunks and the run's own files, no dataset files, no temporaries.
         assert sorted(p.name for p in out.iterdir()) == ["chunks", "run.json", "simulate_config.yaml"]
         assert sorted(p.name for p in (out / "chunks").iterdir()) == [f"seq_{i:06d}.npz" for i in range(3)]
@@ -306,12 +309,13 @@ def test_frame_bytes_from_the_layout(assets):
 
 def test_a_sequence_too_long_for_memory_is_refused_before_anything_runs(assets, tmp_path, capsys):
     per = memory.MEMORY_COPIES * 21785
+    buffer = 2 * layout.FLUSH_BYTES      # the split writer's, once per run
     fits = _small(assets, **{"test.frames": 1000})
-    memory.check_memory(fits, available=1000 * per)
+    memory.check_memory(fits, available=1000 * per + buffer)
     with pytest.raises(ConfigError, match=r"test\.frames: 1001 frames .* of at most 1000 frames"):
-        memory.check_memory(_small(assets, **{"test.frames": 1001}), available=1000 * per)
+        memory.check_memory(_small(assets, **{"test.frames": 1001}), available=1000 * per + buffer)
     with pytest.raises(ConfigError, match=r"x 2 workers.* of at most 500 frames"):
-        memory.check_memory(fits, workers=2, available=1000 * per)
+        memory.check_memory(fits, workers=2, available=1000 * per + buffer)
     # The case on this machine: 10 million frames is some 609 GiB (3 x 21785 bytes a frame).
     cfg_path = tmp_path / "small.yaml"
     cfg_path.write_text(yaml.safe_dump(to_dict(_small(assets))))
