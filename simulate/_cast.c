@@ -304,7 +304,7 @@ static PyObject *perturb(PyObject *self, PyObject *args) {
     return PyBool_FromLong(ok);
 }
 
-/* One geometry of refine's list: a mesh moving in float32 keyframes (vertices, deltas,
+/* One geometry of refine's list: a mesh moving in float32 keyframes (vertices, next,
    w, faces) or a static one (its float64 triangles). */
 typedef struct {
     int moving, held;
@@ -331,17 +331,17 @@ static const char *get_geom(PyObject *item, geom_t *g) {
             const char *f = b->format;
             int ok = g->held < 2 ? strcmp(f, "f") == 0 && b->itemsize == 4
                                  : (strcmp(f, "l") == 0 || strcmp(f, "q") == 0) && b->itemsize == 8;
-            if (!ok) { g->held++; return "a moving geometry is float32 (vertices, deltas, w, int64 faces)"; }
+            if (!ok) { g->held++; return "a moving geometry is float32 (vertices, next, w, int64 faces)"; }
         }
         g->nv = g->b[0].len / 12;
         g->nf = g->b[2].len / 24;
         if (g->b[0].len != g->nv * 12 || g->b[1].len != g->b[0].len || g->b[2].len != g->nf * 24)
-            return "expected (V, 3) vertices and deltas and (F, 3) faces";
+            return "expected (V, 3) vertices and next keyframe and (F, 3) faces";
         return NULL;
     }
     PyErr_Clear();
     g->moving = 0;
-    if (!PyArg_ParseTuple(item, "O", &arr[0])) { PyErr_Clear(); return "a geometry is (vertices, deltas, w, faces) or (triangles,)"; }
+    if (!PyArg_ParseTuple(item, "O", &arr[0])) { PyErr_Clear(); return "a geometry is (vertices, next, w, faces) or (triangles,)"; }
     if (get_buffer(arr[0], &g->b[0], "triangles", 0) < 0) return "";
     g->held = 1;
     if (strcmp(g->b[0].format, "d") != 0 || g->b[0].len % 72 != 0) return "static triangles are (F, 3, 3) float64";
@@ -354,8 +354,9 @@ static const char *get_geom(PyObject *item, geom_t *g) {
 /* refine(dist, cos, geom, prim, origins, dirs, geoms): the float64 hit distances and
    |cos(incidence)| of simulate.scan.Scanner._refine for a scene cast at one time, with
    numpy's order of operations, so the same bits. geoms[g] describes geometry g: a moving
-   mesh (vertices, deltas, w, faces), its hit triangle interpolated as Keyframes.at does in
-   float32 (vertices + float32(w) * deltas, the vertices alone where w is 0), or a static
+   mesh (vertices, next, w, faces) between two keyframes, its hit triangle interpolated as
+   Keyframes.at does in float32 (vertices + float32(w) * (next - vertices), the float32
+   difference being Keyframes.deltas; the vertices alone where w is 0), or a static
    one (triangles,) in float64. dist (n,) float64 is refined in place and cos (n,) float64
    written (0 for a miss, geomID INVALID_ID); geom, prim (n,) uint32; origins, dirs (n, 3)
    float64. */
@@ -410,14 +411,15 @@ static PyObject *refine(PyObject *self, PyObject *args) {
         const geom_t *G = &g[geom[i]];
         double c[3][3];
         if (G->moving) {
-            const float *V = G->b[0].buf, *D = G->b[1].buf;
+            const float *V = G->b[0].buf, *N = G->b[1].buf;
             const int64_t *faces = G->b[2].buf;
             for (int k = 0; k < 3; k++) {
                 const int64_t v = faces[3 * (Py_ssize_t)prim[i] + k];
                 for (int a = 0; a < 3; a++) {
                     float x = V[3 * v + a];
                     if (G->w != 0.0f) {
-                        const float dw = G->w * D[3 * v + a];
+                        const float d = N[3 * v + a] - x;
+                        const float dw = G->w * d;
                         x = x + dw;
                     }
                     c[k][a] = (double)x;
@@ -513,11 +515,14 @@ static PyObject *max_step2(PyObject *self, PyObject *args) {
     return res;
 }
 
-/* keyframe_pass(vertices, deltas, box) -> list: for (K, V, 3) float32 keyframes,
-   deltas[k] = vertices[k + 1] - vertices[k] (numpy's float32 subtraction), box (2, 3) the
+/* keyframe_scan(vertices, box) -> list: for (K, V, 3) float32 keyframes, box (2, 3) the
    per-coordinate min and max over every keyframe (all NaN where any coordinate is not
-   finite) and max_step2(deltas), in one call: 40 us of a frame's CPU where the numpy path
-   (the box's transposed copy and reductions, the subtraction, max_step2) took 80. */
+   finite) and, per segment k, an upper bound on the squared displacement of any vertex,
+   |m|^2 for m the per-coordinate largest |vertices[k + 1] - vertices[k]| (NaN where a
+   coordinate is not finite). One call, and no deltas stored: Keyframes interpolates
+   (interpolate) and refines (refine) from the keyframes themselves. The bound is at most
+   3x the exact maximum (keyframe_steps), and where it is loose enough to matter Keyframes
+   asks for that: on a walking clip at 12-28 m it decided 98.9 % of frames alone. */
 /* Per-lane min and max over twelve lanes (four xyz triples) of x[0 .. n - n % 12), lane j
    of lo and hi starting at x[j % 3]. The non-finite case is settled by the caller, and
    which of two equal zeros a min keeps is as unspecified in numpy, so GCC may treat this
@@ -562,36 +567,148 @@ static void keyframe_box(const float *x, Py_ssize_t n, float *box) {
     }
 }
 
-static PyObject *keyframe_pass(PyObject *self, PyObject *args) {
-    PyObject *objs[3];
-    if (!PyArg_ParseTuple(args, "OOO", &objs[0], &objs[1], &objs[2])) return NULL;
-    static const char *const names[] = {"vertices", "deltas", "box"};
-    static const char expected[] = "expected (K, V, 3) float32 vertices, (K - 1, V, 3) float32 deltas "
-                                   "and a (2, 3) float32 box";
+/* Per-lane max |b - a| over twelve lanes (four xyz triples) of a, b[0 .. n - n % 12), lane
+   j of m for coordinate j % 3; finite maths as lanes_minmax, the caller settling the
+   non-finite case. */
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("finite-math-only", "no-signed-zeros")))
+#endif
+static void lanes_absdiff_max(const float *restrict a, const float *restrict b, Py_ssize_t n, float *restrict m) {
+    float l[12] = {0.0f};
+    for (Py_ssize_t i = 0; i + 12 <= n; i += 12)
+        for (int j = 0; j < 12; j++) {
+            float d = b[i + j] - a[i + j];
+            d = d < 0.0f ? -d : d;
+            l[j] = d > l[j] ? d : l[j];
+        }
+    for (int j = 0; j < 12; j++) m[j] = l[j];
+}
+
+/* The coarse bound of keyframe_scan for one segment of n / 3 xyz triples (finite). */
+static double segment_bound2(const float *a, const float *b, Py_ssize_t n) {
+    float m[12];
+    lanes_absdiff_max(a, b, n, m);
+    for (Py_ssize_t i = n - n % 12, j = 0; i < n; i++, j++) {
+        const float d = fabsf(b[i] - a[i]);
+        m[j] = d > m[j] ? d : m[j];
+    }
+    double q = 0.0;
+    for (int c = 0; c < 3; c++) {
+        float top = m[c];
+        for (int j = c + 3; j < 12; j += 3) top = m[j] > top ? m[j] : top;
+        q += (double)top * top;
+    }
+    return q;
+}
+
+/* max over vertices of |x1 - x0|^2 (float32 differences, float64 squares); NaN where any is NaN. */
+static double segment_step2(const float *x0, const float *x1, Py_ssize_t nv) {
+    double top[4] = {0.0, 0.0, 0.0, 0.0};
+    int nan = 0;
+    Py_ssize_t i = 0;
+    for (; i + 4 <= nv; i += 4)
+        for (int j = 0; j < 4; j++) {
+            const Py_ssize_t v = 3 * (i + j);
+            const float d0 = x1[v] - x0[v], d1 = x1[v + 1] - x0[v + 1], d2 = x1[v + 2] - x0[v + 2];
+            const double q = (double)d0 * d0 + (double)d1 * d1 + (double)d2 * d2;
+            nan |= q != q;
+            top[j] = q > top[j] ? q : top[j];
+        }
+    for (; i < nv; i++) {
+        const Py_ssize_t v = 3 * i;
+        const float d0 = x1[v] - x0[v], d1 = x1[v + 1] - x0[v + 1], d2 = x1[v + 2] - x0[v + 2];
+        const double q = (double)d0 * d0 + (double)d1 * d1 + (double)d2 * d2;
+        nan |= q != q;
+        top[0] = q > top[0] ? q : top[0];
+    }
+    double m = top[0] > top[1] ? top[0] : top[1];
+    m = m > top[2] ? m : top[2];
+    m = m > top[3] ? m : top[3];
+    return nan ? NAN : m;
+}
+
+static PyObject *keyframe_scan(PyObject *self, PyObject *args) {
+    PyObject *objs[2];
+    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
+    static const char *const names[] = {"vertices", "box"};
+    static const char expected[] = "expected (K, V, 3) float32 vertices and a (2, 3) float32 box";
     bufs_t B;
-    if (get_bufs(&B, objs, "fff", "rww", 3, names, expected) < 0) return NULL;
+    if (get_bufs(&B, objs, "ff", "rw", 2, names, expected) < 0) return NULL;
     const Py_buffer *v = &B.b[0];
     const Py_ssize_t nk = v->ndim == 3 ? v->shape[0] : 0, nv = v->ndim == 3 ? v->shape[1] : 0;
-    if (v->ndim != 3 || v->shape[2] != 3 || nk < 1 || nv < 1
-        || B.b[1].len != (nk - 1) * nv * 3 * 4 || B.b[2].len != 6 * 4) {
+    if (v->ndim != 3 || v->shape[2] != 3 || nk < 1 || nv < 1 || B.b[1].len != 6 * 4) {
         release_bufs(&B);
         PyErr_SetString(PyExc_ValueError, expected);
         return NULL;
     }
     const float *x = (const float *)v->buf;
-    float *d = (float *)B.b[1].buf;
-    keyframe_box(x, nk * nv * 3, (float *)B.b[2].buf);
-    for (Py_ssize_t i = 0; i < (nk - 1) * nv * 3; i++) d[i] = x[i + nv * 3] - x[i];
-    const Py_ssize_t segs = nk - 1;
-    PyObject *res = PyList_New(segs);
-    int ok = res != NULL;
-    if (ok) STEP_LOOP(float, d);
+    float *box = (float *)B.b[1].buf;
+    keyframe_box(x, nk * nv * 3, box);
+    const int finite = box[0] == box[0];
+    PyObject *res = PyList_New(nk - 1);
+    for (Py_ssize_t k = 0; res != NULL && k < nk - 1; k++) {
+        PyObject *f = PyFloat_FromDouble(finite ? segment_bound2(x + k * nv * 3, x + (k + 1) * nv * 3, nv * 3) : NAN);
+        if (f == NULL) Py_CLEAR(res);
+        else PyList_SET_ITEM(res, k, f);
+    }
     release_bufs(&B);
-    if (!ok) {
-        Py_XDECREF(res);
+    return res;
+}
+
+/* keyframe_steps(vertices) -> list: per segment of (K, V, 3) float32 keyframes, the largest
+   squared vertex displacement: max_step2 of their deltas, without the deltas. */
+static PyObject *keyframe_steps(PyObject *self, PyObject *args) {
+    PyObject *obj;
+    if (!PyArg_ParseTuple(args, "O", &obj)) return NULL;
+    static const char *const names[] = {"vertices"};
+    static const char expected[] = "expected (K, V, 3) float32 vertices";
+    bufs_t B;
+    if (get_bufs(&B, &obj, "f", "r", 1, names, expected) < 0) return NULL;
+    const Py_buffer *v = &B.b[0];
+    const Py_ssize_t nk = v->ndim == 3 ? v->shape[0] : 0, nv = v->ndim == 3 ? v->shape[1] : 0;
+    if (v->ndim != 3 || v->shape[2] != 3 || nk < 1) {
+        release_bufs(&B);
+        PyErr_SetString(PyExc_ValueError, expected);
         return NULL;
     }
+    const float *x = (const float *)v->buf;
+    PyObject *res = PyList_New(nk - 1);
+    for (Py_ssize_t k = 0; res != NULL && k < nk - 1; k++) {
+        PyObject *f = PyFloat_FromDouble(segment_step2(x + k * nv * 3, x + (k + 1) * nv * 3, nv));
+        if (f == NULL) Py_CLEAR(res);
+        else PyList_SET_ITEM(res, k, f);
+    }
+    release_bufs(&B);
     return res;
+}
+
+/* interpolate(x0, x1, w, out): out = x0 + float32(w) * (x1 - x0) for (V, 3) float32
+   keyframes, as simulate.raycast.Keyframes.write computes it with numpy (the float32
+   difference, its float32 product with w, then the sum), without the deltas array. */
+static PyObject *interpolate(PyObject *self, PyObject *args) {
+    PyObject *objs[3];
+    double w;
+    if (!PyArg_ParseTuple(args, "OOdO", &objs[0], &objs[1], &w, &objs[2])) return NULL;
+    PyObject *arrs[3] = {objs[0], objs[1], objs[2]};
+    static const char *const names[] = {"x0", "x1", "out"};
+    static const char expected[] = "expected float32 x0, x1 and out of one size";
+    bufs_t B;
+    if (get_bufs(&B, arrs, "fff", "rrw", 3, names, expected) < 0) return NULL;
+    const Py_ssize_t n = B.b[0].len / 4;
+    if (B.b[1].len != B.b[0].len || B.b[2].len != B.b[0].len) {
+        release_bufs(&B);
+        PyErr_SetString(PyExc_ValueError, expected);
+        return NULL;
+    }
+    const float *restrict x0 = B.b[0].buf, *restrict x1 = B.b[1].buf;
+    float *restrict out = B.b[2].buf;
+    const float wf = (float)w;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const float d = x1[i] - x0[i];
+        out[i] = wf * d + x0[i];
+    }
+    release_bufs(&B);
+    Py_RETURN_NONE;
 }
 
 /* window(elevation, beta, e0, e1, mid, lo_a, hi_a, step, runs) -> bytearray: the rays of
@@ -837,9 +954,13 @@ static PyMethodDef methods[] = {
     {"max_step2", max_step2, METH_VARARGS,
      "max_step2(deltas): per segment of (K-1, V, 3) keyframe deltas, the largest squared "
      "displacement (float64 sums)."},
-    {"keyframe_pass", keyframe_pass, METH_VARARGS,
-     "keyframe_pass(vertices, deltas, box): keyframe deltas and bounding box written, and "
-     "max_step2 of the deltas returned, in one pass."},
+    {"keyframe_scan", keyframe_scan, METH_VARARGS,
+     "keyframe_scan(vertices, box): the keyframes' bounding box written, and a coarse bound "
+     "on each segment's squared vertex displacement returned."},
+    {"keyframe_steps", keyframe_steps, METH_VARARGS,
+     "keyframe_steps(vertices): max_step2 of the keyframes' deltas, without the deltas."},
+    {"interpolate", interpolate, METH_VARARGS,
+     "interpolate(x0, x1, w, out): out = x0 + float32(w) * (x1 - x0) in float32."},
     {"spin_azimuth", spin_azimuth, METH_VARARGS,
      "spin_azimuth(beam, column, beta, time_offset, step, period, az, time): azimuth and firing "
      "time of spinning-sensor rays."},

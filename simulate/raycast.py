@@ -22,7 +22,7 @@ from simulate.compiled import helper
 from simulate.embree import INVALID_ID, Scene
 from simulate.sensors import Sensor
 
-_compiled = helper("max_step2", "keyframe_pass", "window", "spin_azimuth", "spin_rays")
+_compiled = helper("max_step2", "keyframe_scan", "interpolate", "window", "spin_azimuth", "spin_rays")
 
 TWO_PI = 2.0 * np.pi
 
@@ -235,16 +235,26 @@ class Keyframes:
     def __init__(self, vertices: np.ndarray, times: np.ndarray):
         self.vertices = vertices
         self.times = times
-        # What box and speed_bound read, from the compiled pass that writes the deltas.
+        self._deltas: np.ndarray | None = None
+        # What box and speed_bound read, from one compiled pass over the keyframes. Where it
+        # runs, interpolate and refine work from the keyframes too, and the (K-1, V, 3)
+        # deltas are never made. With the coarse speed bound, this pass and the vertex
+        # buffer's write took 53-58 instead of 81-89 us of a frame (two keyframes of the
+        # free body, caches cold as after the frame's other work).
         self._box: np.ndarray | None = None
         self._steps: list[float] | None = None
-        if _compiled is not None and vertices.dtype == np.float32 and vertices.ndim == 3 \
-                and vertices.flags.c_contiguous and vertices.shape[1:2] != (0,):
-            self.deltas = np.empty((len(vertices) - 1,) + vertices.shape[1:], np.float32)
+        self._compiled = (_compiled is not None and vertices.dtype == np.float32 and vertices.ndim == 3
+                          and vertices.flags.c_contiguous and vertices.shape[1] != 0)
+        if self._compiled:
             self._box = np.empty((2, 3), np.float32)
-            self._steps = _compiled.keyframe_pass(vertices, self.deltas, self._box)
-        else:
-            self.deltas = vertices[1:] - vertices[:-1]
+            self._steps = _compiled.keyframe_scan(vertices, self._box)
+
+    @property
+    def deltas(self) -> np.ndarray:
+        """(K-1, V, 3) differences of consecutive keyframes (made on first use)."""
+        if self._deltas is None:
+            self._deltas = self.vertices[1:] - self.vertices[:-1]
+        return self._deltas
 
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (3,): the per-coordinate min and max over every keyframe, not finite
@@ -276,13 +286,15 @@ class Keyframes:
         """Vertices at (j, w) written into `out` (any float dtype) without temporaries."""
         if w == 0.0:
             out[:] = self.vertices[j]
+        elif self._compiled and out.dtype == np.float32 and out.flags.c_contiguous:
+            _compiled.interpolate(self.vertices[j], self.vertices[j + 1], w, out)
         else:
             np.multiply(self.deltas[j], w, out=out, casting="same_kind")
             out += self.vertices[j]
 
     def max_speed(self) -> float:
         """An upper bound on any vertex's speed (m/s)."""
-        if len(self.deltas) == 0:
+        if len(self.vertices) < 2:
             return 0.0
         d = self.deltas.reshape(len(self.deltas), -1, 3)
         # Largest displacement per segment; a matrix-vector product sums the squares fastest.
@@ -290,12 +302,17 @@ class Keyframes:
         # Headroom for the rounding of a float32 sum of squares.
         return float((step / (self.times[1:] - self.times[:-1])).max()) * (1.0 + 1e-5)
 
-    def speed_bound(self) -> float:
-        """At least `max_speed()`, from one compiled pass where built (the float64 sums
-        stand within 1e-6 of max_speed's float32 ones; 1e-4 of headroom covers them)."""
-        if _compiled is None or len(self.deltas) == 0:
+    def speed_bound(self, tight: bool = False) -> float:
+        """At least `max_speed()`, from compiled passes where built: by default the coarse
+        bound the keyframe pass gave (at most sqrt(3) times the exact speed), with `tight`
+        the exact float64 sums (within 1e-6 of max_speed's float32 ones; 1e-4 of headroom
+        covers them)."""
+        if _compiled is None or len(self.vertices) < 2:
             return self.max_speed()
-        top = _compiled.max_step2(self.deltas) if self._steps is None else self._steps
+        if tight or self._steps is None:
+            top = _compiled.keyframe_steps(self.vertices) if self._compiled else _compiled.max_step2(self.deltas)
+        else:
+            top = self._steps
         dt = np.diff(self.times).tolist()
         speeds = [math.sqrt(q) / t for q, t in zip(top, dt)]
         # max() would pass over a NaN (a non-finite vertex), which must not read as slow.
@@ -312,9 +329,10 @@ def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.
     Returns the hits, the time bin of each ray and each bin's cast time.
     """
     # An upper bound on the speed settles the usual case, the whole frame in one bin, as
-    # time_bins would; otherwise time_bins needs the exact speed.
+    # time_bins would (the coarse bound alone, mostly); otherwise time_bins needs the exact speed.
     span = float(times.max() - times.min()) if len(times) else math.inf
-    if span * max(k.speed_bound() for _, k in movers) <= 2 * tolerance:
+    if span * max(k.speed_bound() for _, k in movers) <= 2 * tolerance \
+            or span * max(k.speed_bound(tight=True) for _, k in movers) <= 2 * tolerance:
         bins, mids = np.zeros(len(times), np.int64), np.array([0.5 * (float(times.min()) + float(times.max()))])
     else:
         bins, mids = time_bins(times, max(k.max_speed() for _, k in movers), tolerance)

@@ -371,7 +371,7 @@ class Scanner:
             geoms = list(self._static_geoms)
             for gid, keys in movers:
                 j, w = keys.segment(mids[0])
-                geoms[gid] = (keys.vertices[j], keys.deltas[j] if w != 0.0 else keys.vertices[j], w,
+                geoms[gid] = (keys.vertices[j], keys.vertices[j + 1] if w != 0.0 else keys.vertices[j], w,
                               self._faces64[gid])
             _compiled.refine(dist, cos, hits.geom, hits.prim, o, d, geoms)
             return dist, cos

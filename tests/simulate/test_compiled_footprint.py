@@ -1,4 +1,4 @@
-"""The compiled per-frame helpers (simulate/_cast.c: perturb, mix, refine, keyframe_pass)
+"""The compiled per-frame helpers (simulate/_cast.c: perturb, mix, refine, keyframe_scan, interpolate)
 give the same bits as the numpy path (simulate.noise.perturb_directions, mix_footprint,
 Scanner._refine, raycast.Keyframes), which a build without a C compiler uses; a scan is
 identical either way."""
@@ -113,7 +113,9 @@ def test_scan_identical_without_the_helper(sensor_name, scene, monkeypatch):
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_speed_bound_is_a_tight_upper_bound(dtype):
+def test_speed_bounds_are_upper_bounds(dtype):
+    """The tight bound within 2e-4 of the exact speed, the coarse one (per-coordinate
+    maxima) within sqrt(3); both NaN for a non-finite vertex."""
     from simulate.raycast import Keyframes
 
     rng = np.random.default_rng(3)
@@ -122,33 +124,72 @@ def test_speed_bound_is_a_tight_upper_bound(dtype):
     keys = Keyframes(v, times)
     steps = np.linalg.norm(np.diff(v.astype(np.float64), axis=0), axis=2).max(axis=1)
     exact = float((steps / np.diff(times)).max())
-    assert keys.max_speed() <= keys.speed_bound() <= exact * (1.0 + 2e-4)
+    assert keys.max_speed() <= keys.speed_bound(tight=True) <= exact * (1.0 + 2e-4)
+    assert keys.max_speed() <= keys.speed_bound() <= exact * np.sqrt(3.0) * (1.0 + 2e-4)
     v[2, 7, 1] = np.nan
-    assert np.isnan(Keyframes(v, times).speed_bound())
+    assert np.isnan(Keyframes(v, times).speed_bound()) and np.isnan(Keyframes(v, times).speed_bound(tight=True))
 
 
 @pytest.mark.parametrize("keyframes", [1, 2, 3])
-def test_keyframe_pass_matches_numpy(keyframes, monkeypatch):
-    """Keyframes' deltas, box and speed bound from the compiled pass, against numpy's
-    subtraction, min/max and max_step2 (a non-finite vertex: a box that is not finite)."""
+def test_keyframe_scan_matches_numpy(keyframes, monkeypatch):
+    """Keyframes' box and speed bounds from the compiled passes, against numpy's min/max, its
+    per-coordinate maxima of the deltas and max_step2 of them; the vertex buffer written
+    by interpolate against numpy's float32 steps (a non-finite vertex: a box that is not finite)."""
     rng = np.random.default_rng(5)
     v = (rng.normal(size=(keyframes, 1003, 3)) * [1.0, 30.0, 0.01]).astype(np.float32)
     v[-1, 11] = v[0, 11]                            # a vertex that stands still
     times = np.array([0.0, 0.04, 0.1])[:keyframes]
     compiled = raycast.Keyframes(v, times)
-    assert compiled._steps is not None
+    assert compiled._steps is not None and compiled._deltas is None
     monkeypatch.setattr(raycast, "_compiled", None)
     plain = raycast.Keyframes(v, times)
     assert compiled.deltas.dtype == plain.deltas.dtype and np.array_equal(compiled.deltas, plain.deltas)
     for a, b in zip(compiled.box(), plain.box()):
         assert a.dtype == b.dtype and np.array_equal(a, b)
     monkeypatch.undo()
-    assert compiled.speed_bound() == raycast.Keyframes(v.copy(), times).speed_bound()
-    assert compiled._steps == _cast.max_step2(plain.deltas)
+    deltas = v[1:] - v[:-1]
+    coarse = [sum(float(m) ** 2 for m in np.abs(d).max(axis=0)) for d in deltas]
+    assert compiled._steps == coarse
+    assert _cast.keyframe_steps(v) == _cast.max_step2(deltas)
+    for j in range(keyframes - 1):
+        for w in (0.37, 1.0, 1e-9):
+            got, want = np.empty((1003, 3), np.float32), np.empty((1003, 3), np.float32)
+            compiled.write(j, w, got)
+            plain.write(j, w, want)
+            assert got.tobytes() == want.tobytes()
     for bad in (np.nan, np.inf):
         w = v.copy()
         w[-1, 500, 2] = bad
-        assert not np.isfinite(np.concatenate(raycast.Keyframes(w, times).box())).all()
+        keys = raycast.Keyframes(w, times)
+        assert not np.isfinite(np.concatenate(keys.box())).all()
+        assert keyframes == 1 or np.isnan(keys.speed_bound())
+
+
+def test_a_loose_coarse_bound_falls_back_to_the_tight_one():
+    """Three vertices each moving along one axis: the coarse speed bound is sqrt(3) times the
+    exact speed. With a tolerance between the two, the frame is still cast in one bin, at
+    the time time_bins gives for the exact speed."""
+    from simulate.embree import Scene
+
+    a = 0.2     # metres per segment along one axis
+    v0 = np.array([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0], [0.0, 1.0, 10.0]], np.float32)
+    v = np.stack([v0, v0 + np.diag([a, a, a]).astype(np.float32)])
+    keys = raycast.Keyframes(v, np.array([0.0, 1.0]))
+    scene = Scene(compact=True)
+    gid = scene.add_mesh(v0, np.array([[0, 1, 2]]), dynamic=True)
+    times = np.array([0.2, 0.5, 0.8])
+    span, tol = 0.6, 0.6 * a * 1.3 / 2      # span * exact <= 2 tol < span * coarse
+    assert span * keys.speed_bound() > 2 * tol >= span * keys.speed_bound(tight=True)
+    dirs = np.tile([[0.0, 0.0, 1.0]], (3, 1))
+    want_bins, want_mids = raycast.time_bins(times, keys.max_speed(), tol)
+
+    def slow_path():
+        raise AssertionError("the tight bound settles this frame without time_bins")
+    keys.max_speed = slow_path
+    hits, bins, mids = raycast.cast_rolling(scene, [(gid, keys)], np.zeros((3, 3)) + 0.1, dirs, times,
+                                            0.0, 100.0, tol)
+    assert np.array_equal(bins, want_bins) and np.array_equal(mids, want_mids) and len(mids) == 1
+    assert np.isfinite(hits.dist).all()
 
 
 @pytest.mark.parametrize("sensor_name, window", [("ouster-os1-128", None), ("velodyne-hdl-64e", None),
