@@ -34,25 +34,29 @@ def _at(exc: OSError, path: str | Path) -> OSError:
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; on success rename it onto `path`.
+    """Yield a fresh temporary path beside `path` (no file there yet); on success rename
+    the file written there onto `path`.
 
     On an exception the temporary file is removed and `path` is left untouched,
     so a reader never sees a half-written file. An OSError without a file name
     (a writer given an open handle, HDF5) or naming the temporary file is raised
     again naming `path`.
+
+    The name is reserved with mkstemp and the empty file removed at once, so the writer
+    creates it: opening mkstemp's file for writing truncates it, and ext4 then starts
+    writing the whole file back when it is closed (auto_da_alloc, which guards
+    replace-by-truncate): a 180 MB split file took 16-86 ms to close that way, 5 ms
+    created afresh. The writer's file gets the permissions a plain open() gives.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
+        os.close(fd)
+        os.unlink(tmp)
     except OSError as exc:
         raise _at(exc, path) from exc
-    os.close(fd)
     tmp_path = Path(tmp)
-    # mkstemp creates 0600 files; give the result the permissions a plain open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_path, 0o666 & ~umask)
     try:
         yield tmp_path
         os.replace(tmp_path, path)
