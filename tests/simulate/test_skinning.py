@@ -1,5 +1,8 @@
 """Batched fixed-shape skinning against the plain SMPL equations."""
 
+import platform
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -47,14 +50,43 @@ def test_float32_is_close(tmp_path):
     np.testing.assert_allclose(v[:, 1], ref + trans[1], atol=2e-5)
 
 
-@pytest.mark.parametrize("frames", [16, 5])
-def test_compiled_product_gives_scipys_bits_frame_major(frames):
-    """The simulator's batch (16 keyframes) and another width: the same float32 bits as
-    scipy's product, each frame's vertices one contiguous block."""
+def _kernels():
     from simulate import skinning
 
     if skinning._cast is None:
+        return ["none"]
+    have = ["baseline"]
+    used = skinning._cast.skin_kernel()
+    try:
+        skinning._cast.skin_kernel("avx2")
+        have.append("avx2")
+    except ValueError:      # a CPU without AVX2: the baseline loop is all there is
+        pass
+    skinning._cast.skin_kernel(used)
+    return have
+
+
+@pytest.fixture(params=_kernels())
+def skin_kernel(request):
+    """Each compiled skinning loop this CPU can run (the AVX2 one is chosen at run time)."""
+    from simulate import skinning
+
+    if request.param == "none":
         pytest.skip("simulate._cast is not built (pip install -e .)")
+    used = skinning._cast.skin_kernel()
+    skinning._cast.skin_kernel(request.param)
+    yield request.param
+    skinning._cast.skin_kernel(used)
+
+
+@pytest.mark.parametrize("frames", [16, 5])
+def test_compiled_product_gives_scipys_bits_frame_major(frames, skin_kernel):
+    """The simulator's batch (16 keyframes) and another width, with the baseline loop and
+    the AVX2 one: the same float32 bits as scipy's product, each frame's vertices one
+    contiguous block."""
+    from simulate import skinning
+
+    assert skinning._cast.skin_kernel() == skin_kernel
     skinner = FixedShapeSkinner(load_body_model("free"), np.linspace(-1.0, 1.0, 10))
     assert skinner.compiled
     gen = np.random.default_rng(3)
@@ -104,3 +136,20 @@ def test_blend_with_residual_holds_the_dense_constructions_entries(dtype):
     assert got.shape == ref.shape and got.dtype == ref.dtype and got.indices.dtype == ref.indices.dtype
     assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices)
     assert np.array_equal(got.data.view(np.uint8), ref.data.view(np.uint8))
+
+
+def test_the_skinning_loop_is_picked_at_run_time():
+    from simulate import skinning
+
+    if skinning._cast is None:
+        pytest.skip("simulate._cast is not built (pip install -e .)")
+    flags = open("/proc/cpuinfo").read().split() if Path("/proc/cpuinfo").is_file() else None
+    used = skinning._cast.skin_kernel()
+    try:
+        if flags is not None and platform.machine() == "x86_64":
+            assert used == ("avx2" if "avx2" in flags else "baseline")
+        with pytest.raises(ValueError, match="expected 'avx2' or 'baseline'"):
+            skinning._cast.skin_kernel("avx512")
+        assert skinning._cast.skin_kernel("baseline") == "baseline"
+    finally:
+        skinning._cast.skin_kernel(used)
