@@ -194,21 +194,24 @@ class _Posed:
         if len(times) == 0:   # never seen: nothing to ground or scan
             return
         self.pose, self.trans = sample_clip(clip.pose, clip.trans, clip.fps, start + times)
-        # The joints' transforms once: the same poses are grounded, then skinned.
-        self.G = self.skinner.transforms(self.pose)
+        # The joints' transforms, turned into the sensor frame, once: the same poses are
+        # grounded, then skinned.
+        G = self.skinner.transforms(self.pose)
         R, t = placement.clip_to_sensor()
+        self.rotated = self.skinner.rotate(G, R)
         Rs, _ = placement.mount.site_to_sensor()
         up = Rs @ [0.0, 0.0, 1.0]
         # Site height = up · x_sensor + mount height.
-        low = min(float(self.skinner.heights(self.pose[s:s + block], self.trans[s:s + block], up, R, t,
-                                                   transforms=self.G[s:s + block]).min())
-                  for s in range(0, len(times), block)) + placement.mount.height
+        low = self.skinner.lowest(self.pose, self.trans, up, R, t, rotated=self.rotated, block=block) \
+            + placement.mount.height
         self.placement = dataclasses.replace(placement, t=placement.t - [0.0, 0.0, low])
         self.R, self.t = self.placement.clip_to_sensor()
+        if not np.array_equal(self.R, R):   # the lift moves the body; it should not turn it
+            self.rotated = self.skinner.rotate(G, self.R)
 
     def vertices(self, rows: slice) -> np.ndarray:
         """(V, K, 3) float32 vertices at the times `rows`."""
-        return self.skinner.vertices(self.pose[rows], self.trans[rows], self.R, self.t, transforms=self.G[rows])
+        return self.skinner.vertices(self.pose[rows], self.trans[rows], self.R, self.t, rotated=self.rotated[rows])
 
 
 def _firing_windows(sensor, pelvis_start: np.ndarray, pelvis_end: np.ndarray, reach: float,

@@ -86,6 +86,8 @@ class FixedShapeSkinner:
         if not self.exact:
             self.Q = blend_with_residual(d.weights, shaped, dtype)
             self.compiled = self._compiled_matches()
+            self._shaped = shaped
+        self._reach: tuple | None = None     # _joint_reach(), made on first use
 
     def _compiled_matches(self) -> bool:
         """Whether the compiled product gives scipy's bits here (a compiler that fuses the
@@ -113,52 +115,139 @@ class FixedShapeSkinner:
         J = np.ascontiguousarray(J)
         return lbs.skinning_transforms(lbs.chain_transforms(rot, J, self.parents), J)
 
-    def _placed(self, pose: np.ndarray, trans: np.ndarray, R, t,
-                transforms: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def rotate(transforms: np.ndarray, R: np.ndarray | None) -> np.ndarray:
+        """The skinning transforms (T, J, 3, 4) with the rigid map's rotation R folded in: what
+        `heights`, `lowest` and `vertices` start from (`rotated=`), for callers that ground and
+        then skin the same poses: a sequence's 500 took 5 ms, as long as grounding them."""
+        R = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
+        return np.einsum("ab,tjbd->tjad", R, transforms)
+
+    def _placed(self, pose: np.ndarray, trans: np.ndarray, R, t, transforms: np.ndarray | None,
+                rotated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """A_j with the translation and the rigid map folded in (T, J, 3, 4), and the shift (T, 3)."""
         trans = np.asarray(trans, dtype=np.float64).reshape(-1, 3)
         R = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
         t = np.zeros(3) if t is None else np.asarray(t, dtype=np.float64)
-        if transforms is None:
-            transforms = self.transforms(pose)
-        elif transforms.shape != (len(trans), len(self.parents), 3, 4):
-            raise ValueError(f"transforms: expected ({len(trans)}, {len(self.parents)}, 3, 4) for the "
-                             f"{len(trans)} poses, got {transforms.shape}")
-        A = np.einsum("ab,tjbd->tjad", R, transforms)
+        want = (len(trans), len(self.parents), 3, 4)
+        for name, given in (("transforms", transforms), ("rotated", rotated)):
+            if given is not None and given.shape != want:
+                raise ValueError(f"{name}: expected {want} for the {len(trans)} poses, got {given.shape}")
+        if rotated is not None:
+            A = rotated.copy()
+        else:
+            A = self.rotate(self.transforms(pose) if transforms is None else transforms, R)
         shift = trans @ R.T + t
         A[..., 3] += shift[:, None, :]
         return A, shift
 
     def heights(self, pose: np.ndarray, trans: np.ndarray, axis: np.ndarray, R: np.ndarray | None = None,
-                t: np.ndarray | None = None, transforms: np.ndarray | None = None) -> np.ndarray:
+                t: np.ndarray | None = None, transforms: np.ndarray | None = None,
+                rotated: np.ndarray | None = None) -> np.ndarray:
         """(V, T) coordinates of the mapped vertices along `axis`, at a third of the cost of `vertices`.
 
         transforms: `self.transforms(pose)` when the caller has them already (the same
-        poses are grounded and then skinned; they are a third of the cost of this call).
+        poses are grounded and then skinned; they are a third of the cost of this call);
+        rotated: `rotate(transforms, R)`, where the caller has that.
         """
         axis = np.asarray(axis, dtype=np.float64)
         if self.exact:
             return self.vertices(pose, trans, R, t) @ axis.astype(self.dtype)
-        A, shift = self._placed(pose, trans, R, t, transforms)
+        A, shift = self._placed(pose, trans, R, t, transforms, rotated)
+        return self.Q @ self._height_matrix(A, shift, axis)
+
+    def lowest(self, pose: np.ndarray, trans: np.ndarray, axis: np.ndarray, R: np.ndarray | None = None,
+               t: np.ndarray | None = None, transforms: np.ndarray | None = None,
+               rotated: np.ndarray | None = None, block: int = 256) -> float:
+        """`heights(...).min()`, NaN where any height is NaN: the same float32 value, from the
+        vertices that can hold it alone.
+
+        A vertex's height is bounded below from its joints' centres and its distances to
+        them; exact heights of one vertex per joint bound the minimum from above, and a
+        vertex whose lower bound lies above that cannot hold it, and is skipped (`_candidate_rows`).
+        Grounding 500 keyframes of a walking clip, 326 of the free body's 13,718 vertices
+        remained: 1.8 ms (given `rotated`) where heights(...).min() took 12.4.
+        """
+        if self.exact:      # `block` poses at a time: the pose correctives are (T, 207, 3V) work
+            pose, trans = np.asarray(pose).reshape(-1, 72), np.asarray(trans).reshape(-1, 3)
+            return min(float(self.heights(pose[s:s + block], trans[s:s + block], axis, R, t).min())
+                       for s in range(0, len(pose), block))
+        A, shift = self._placed(pose, trans, R, t, transforms, rotated)
+        M = self._height_matrix(A, shift, np.asarray(axis, dtype=np.float64))
+        rows = self._candidate_rows(A, shift, np.asarray(axis, dtype=np.float64), M)
+        Q = self.Q if rows is None else self.Q[rows]
+        if self.compiled and Q.indices.dtype == np.int32:
+            return _cast.lowest(Q.indptr, Q.indices, Q.data, M)
+        # scipy's product, `block` poses at a time (a (V, T) float32 array for all of them).
+        return min(float((Q @ M[:, s:s + block]).min()) for s in range(0, M.shape[1], block))
+
+    def _joint_reach(self) -> tuple | None:
+        """What `_candidate_rows` bounds the heights with: per joint a centre (the mean of the
+        vertices it weighs), per vertex the weighted distance sum_j w_vj |x_v - c_j|, one probe
+        vertex per joint (the one it weighs most) and the largest |1 - sum of a vertex's
+        weights|; None where a weight is negative (no bound holds then)."""
+        if self._reach is None:
+            w = self.body.data.weights
+            if np.any(w < 0) or not np.isfinite(w).all():
+                self._reach = (None,)
+            else:
+                used = np.flatnonzero((w > 0).any(axis=0))
+                centres = np.zeros((w.shape[1], 3))
+                centres[used] = (w[:, used].T @ self._shaped) / w[:, used].sum(axis=0)[:, None]
+                dist = np.linalg.norm(self._shaped[:, None, :] - centres[None, used], axis=2)
+                spread = (w[:, used] * dist).sum(axis=1)
+                probes = np.unique(np.argmax(w[:, used], axis=0))
+                self._reach = (w[:, used], centres[used], used, spread, probes,
+                               float(np.abs(1.0 - w.sum(axis=1)).max()))
+        return None if self._reach[0] is None else self._reach
+
+    def _candidate_rows(self, A: np.ndarray, shift: np.ndarray, axis: np.ndarray, M: np.ndarray) -> np.ndarray | None:
+        """Rows of Q that can hold the smallest height (None: all of them).
+
+        Vertex v's height at pose t is sum_j w_vj g_j(x_v) + r_v s, g_j the height of joint
+        j's rigid map and r_v s the residual column's share. A rigid map moves a point by
+        no more along a unit axis than its distance, so g_j(x_v) >= g_j(c_j) - |x_v - c_j|,
+        and over every pose the height is at least sum_j w_vj min_t g_j(c_j) - sum_j w_vj
+        |x_v - c_j| - |r_v s|. Vertices whose bound exceeds a real vertex's height cannot
+        hold the minimum.
+        """
+        reach = self._joint_reach()
+        if reach is None or not np.isfinite(M).all():
+            return None
+        w, centres, used, spread, probes, residual = reach
+        scale = float(np.linalg.norm(axis))
+        # The joints' images of their centres along the axis, (T, J), lowest over the poses.
+        Au = A[:, used]
+        g = np.einsum("c,tjcd,jd->tj", axis, Au[..., :3], centres) + Au[..., 3] @ axis
+        bound = w @ g.min(axis=0) - scale * spread
+        top = float((self.Q[probes] @ M).min())     # heights of real vertices: the minimum is no higher
+        # The float32 product's rounding (~1e-5 m at these magnitudes) and the residual
+        # column's share fit in the margin with room to spare.
+        margin = 1e-3 + residual * float(np.abs(shift @ axis).max())
+        return np.flatnonzero(bound <= top + margin)
+
+    def _height_matrix(self, A: np.ndarray, shift: np.ndarray, axis: np.ndarray) -> np.ndarray:
+        """(4J + 1, T) in the skinner's dtype: Q @ it gives the heights along `axis`."""
         T, J = A.shape[:2]
         M = np.empty((J * 4 + 1, T), dtype=self.dtype)
         M[:-1] = np.einsum("c,tjcd->jdt", axis, A).reshape(J * 4, T)
         M[-1] = shift @ axis
-        return self.Q @ M
+        return M
 
     def vertices(self, pose: np.ndarray, trans: np.ndarray, R: np.ndarray | None = None,
-                 t: np.ndarray | None = None, transforms: np.ndarray | None = None) -> np.ndarray:
+                 t: np.ndarray | None = None, transforms: np.ndarray | None = None,
+                 rotated: np.ndarray | None = None) -> np.ndarray:
         """(V, T, 3) vertices of SMPL(pose, β) + trans, mapped by x ↦ R x + t.
 
         Frame k is `out[:, k]`; with the compiled helper its memory is frame-major, so
-        `out[:, k]` is one contiguous block. transforms: as for `heights`.
+        `out[:, k]` is one contiguous block. transforms, rotated: as for `heights`.
         """
         if self.exact:
             R = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
             t = np.zeros(3) if t is None else np.asarray(t, dtype=np.float64)
             v = self.body.forward(pose, self.betas, trans).vertices @ R.T + t
             return np.ascontiguousarray(v.transpose(1, 0, 2)).astype(self.dtype)
-        A, shift = self._placed(pose, trans, R, t, transforms)
+        A, shift = self._placed(pose, trans, R, t, transforms, rotated)
         T, J = A.shape[:2]
         M = np.empty((J * 4 + 1, T * 3), dtype=self.dtype)     # rows (j, d) then the residual; columns (t, c)
         M[:-1] = A.transpose(1, 3, 0, 2).reshape(J * 4, T * 3)

@@ -38,6 +38,10 @@ def test_vertices_match_the_plain_equations(tmp_path, correctives, weight_error)
         np.testing.assert_allclose(v[:, k], (ref + trans[k]) @ R.T + t, atol=1e-9)
     axis = np.array([0.2, -0.3, 0.9]) / np.linalg.norm([0.2, -0.3, 0.9])
     np.testing.assert_allclose(sk.heights(pose, trans, axis, R, t), v @ axis, atol=1e-9)
+    # Exact without correctives; with them, blocks of poses round BLAS's products their own way.
+    low = float(sk.heights(pose, trans, axis, R, t).min())
+    got = sk.lowest(pose, trans, axis, R, t, block=2)
+    assert got == low if not correctives else got == pytest.approx(low, rel=0.0, abs=1e-9)
 
 
 def test_float32_is_close(tmp_path):
@@ -153,3 +157,68 @@ def test_the_skinning_loop_is_picked_at_run_time():
         assert skinning._cast.skin_kernel("baseline") == "baseline"
     finally:
         skinning._cast.skin_kernel(used)
+
+
+def _walk(frames: int):
+    from motions.library import make_clip
+
+    clip = make_clip("walking", frames / 30.0 + 1.0, 30.0, 0)
+    return clip.pose[:frames], clip.trans[:frames]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_lowest_is_the_smallest_height_from_a_few_vertices(compiled, monkeypatch):
+    """lowest() against the whole (V, T) heights: the same float32 value, NaN for a NaN pose,
+    with far fewer vertices computed; and the per-vertex bound it prunes with is a lower bound
+    of every vertex's heights (checked on all of them)."""
+    from simulate import skinning
+
+    skinner = FixedShapeSkinner(load_body_model("free"), np.linspace(-1.0, 1.0, 10))
+    if compiled and not skinner.compiled:
+        pytest.skip("simulate._cast is not built (pip install -e .)")
+    skinner.compiled = compiled
+    pose, trans = _walk(300)
+    gen = np.random.default_rng(8)
+    pose = pose + gen.normal(0.0, 0.05, pose.shape)
+    R, t = Rotation.from_rotvec([0.05, -0.02, 1.3]).as_matrix(), np.array([18.0, -4.0, -6.0])
+    counted = []
+    real = skinning.FixedShapeSkinner._candidate_rows
+
+    def spy(self, *a):
+        rows = real(self, *a)
+        counted.append(self.num_vertices if rows is None else len(rows))
+        return rows
+    monkeypatch.setattr(skinning.FixedShapeSkinner, "_candidate_rows", spy)
+    for axis in ([0.0, 0.0, 1.0], [0.03, -0.05, 0.998], [0.0, 0.0, 2.0]):
+        axis = np.asarray(axis)
+        heights = skinner.heights(pose, trans, axis, R, t)
+        assert skinner.lowest(pose, trans, axis, R, t, block=128) == float(heights.min())
+        A, shift = skinner._placed(pose, trans, R, t, None)
+        w, centres, used, spread, probes, residual = skinner._joint_reach()
+        g = np.einsum("c,tjcd,jd->tj", axis, A[:, used][..., :3], centres) + A[:, used][..., 3] @ axis
+        bound = w @ g.min(axis=0) - np.linalg.norm(axis) * spread
+        assert np.all(bound <= heights.min(axis=1) + 1e-4)
+    assert max(counted) < skinner.num_vertices // 5
+    bad = pose.copy()
+    bad[7, 5] = np.nan
+    assert np.isnan(skinner.lowest(bad, trans, np.array([0.0, 0.0, 1.0]), R, t))
+
+
+def test_lowest_without_a_bound_uses_every_vertex(tmp_path):
+    """A negative skinning weight (the loader allows small ones) voids the bound:
+    every vertex is computed, the value still exact."""
+    from motions.smpl_file import _ROW_SUM_TOL
+
+    arrays = stick_model(seed=5, pose_correctives=False)
+    w = arrays["weights"]
+    j = int(np.argmin(w[0]))
+    w[0, np.argmax(w[0])] += 0.5 * _ROW_SUM_TOL + w[0, j]
+    w[0, j] = -0.5 * _ROW_SUM_TOL
+    path = tmp_path / "negative.pkl"
+    write_official_pkl(path, arrays)
+    skinner = FixedShapeSkinner(load_body_model(path))
+    pose = np.random.default_rng(2).normal(0.0, 0.4, (9, 72))
+    trans = np.zeros((9, 3))
+    assert skinner._joint_reach() is None
+    axis = np.array([0.0, 1.0, 0.0])
+    assert skinner.lowest(pose, trans, axis) == float(skinner.heights(pose, trans, axis).min())
