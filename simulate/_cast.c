@@ -238,25 +238,6 @@ static inline __attribute__((always_inline)) const char *skin_rows(
     return bad;
 }
 
-/* The smallest entry of the product's rows (each as skin_row computes it), NaN where any
-   entry is NaN (numpy's min). */
-static inline __attribute__((always_inline)) const char *lowest_rows(
-        const int32_t *indptr, const int32_t *indices, const float *data, const float *M,
-        Py_ssize_t K, Py_ssize_t width, Py_ssize_t V, float *restrict acc, float *restrict lowest) {
-    float lo = INFINITY;
-    int nan = 0;
-    for (Py_ssize_t v = 0; v < V; v++) {
-        const char *bad = skin_row(indptr, indices, data, M, K, width, v, acc);
-        if (bad != NULL) return bad;
-        for (Py_ssize_t k = 0; k < width; k++) {
-            nan |= acc[k] != acc[k];
-            lo = acc[k] < lo ? acc[k] : lo;
-        }
-    }
-    *lowest = nan ? NAN : lo;
-    return NULL;
-}
-
 typedef const char *(*skin_rows_fn)(const int32_t *, const int32_t *, const float *, const float *,
                                     Py_ssize_t, Py_ssize_t, Py_ssize_t, float *restrict, float *restrict);
 
@@ -264,12 +245,6 @@ static const char *skin_rows_base(const int32_t *indptr, const int32_t *indices,
                                   const float *M, Py_ssize_t K, Py_ssize_t width, Py_ssize_t V,
                                   float *restrict acc, float *restrict out) {
     return skin_rows(indptr, indices, data, M, K, width, V, acc, out);
-}
-
-static const char *lowest_rows_base(const int32_t *indptr, const int32_t *indices, const float *data,
-                                    const float *M, Py_ssize_t K, Py_ssize_t width, Py_ssize_t V,
-                                    float *restrict acc, float *restrict out) {
-    return lowest_rows(indptr, indices, data, M, K, width, V, acc, out);
 }
 
 /* The same loop in AVX2's 8-wide registers, where the CPU has them (checked at run time: the
@@ -284,13 +259,6 @@ static const char *skin_rows_avx2(const int32_t *indptr, const int32_t *indices,
                                   const float *M, Py_ssize_t K, Py_ssize_t width, Py_ssize_t V,
                                   float *restrict acc, float *restrict out) {
     return skin_rows(indptr, indices, data, M, K, width, V, acc, out);
-}
-
-__attribute__((target("avx2")))
-static const char *lowest_rows_avx2(const int32_t *indptr, const int32_t *indices, const float *data,
-                                    const float *M, Py_ssize_t K, Py_ssize_t width, Py_ssize_t V,
-                                    float *restrict acc, float *restrict out) {
-    return lowest_rows(indptr, indices, data, M, K, width, V, acc, out);
 }
 #endif
 
@@ -315,13 +283,6 @@ static skin_rows_fn skin_kernel(void) {
     if (skin_avx2()) return skin_rows_avx2;
 #endif
     return skin_rows_base;
-}
-
-static skin_rows_fn lowest_kernel(void) {
-#ifdef HAVE_SKIN_AVX2
-    if (skin_avx2()) return lowest_rows_avx2;
-#endif
-    return lowest_rows_base;
 }
 
 /* skin_kernel([name]) -> str: the skinning loop in use ('avx2' or 'baseline'); with a name,
@@ -388,36 +349,6 @@ static PyObject *skin(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_RETURN_NONE;
-}
-
-/* lowest(indptr, indices, data, M) -> float: the smallest entry of the CSR product Q @ M
-   (V, T), each entry the bits of scipy's product as in skin (NaN where any is NaN), without
-   the (V, T) array: the lowest vertex over a sequence's keyframes, which grounds it. */
-static PyObject *lowest(PyObject *self, PyObject *args) {
-    PyObject *objs[4];
-    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
-    static const char *const names[4] = {"indptr", "indices", "data", "M"};
-    bufs_t B;
-    if (get_bufs(&B, objs, "iiff", "rrrr", 4, names, "expected int32 indptr and indices, float32 data and M") < 0)
-        return NULL;
-    const Py_buffer *b = B.b;
-    const char *bad = NULL;
-    const int32_t *indptr = b[0].buf, *indices = b[1].buf;
-    Py_ssize_t V = b[0].len / 4 - 1, nnz = b[1].len / 4;
-    Py_ssize_t width = b[3].ndim == 2 ? b[3].shape[1] : 0, K = width ? b[3].len / 4 / width : 0;
-    if (V < 1 || width < 1 || b[2].len / 4 != nnz || indptr[0] != 0 || indptr[V] != nnz)
-        bad = "expected a CSR matrix (V, K) with V >= 1 and M (K, T) with T >= 1";
-    float *restrict acc = bad == NULL ? PyMem_Malloc(width * sizeof(float)) : NULL;
-    if (bad == NULL && acc == NULL) bad = "out of memory";
-    float lo = NAN;
-    if (bad == NULL) bad = lowest_kernel()(indptr, indices, b[2].buf, b[3].buf, K, width, V, acc, &lo);
-    PyMem_Free(acc);
-    release_bufs(&B);
-    if (bad != NULL) {
-        PyErr_SetString(PyExc_ValueError, bad);
-        return NULL;
-    }
-    return PyFloat_FromDouble(lo);
 }
 
 /* perturb(dirs, tu, tv, scale, out): unit directions (n, 3) float64 fanned out into out
@@ -1099,8 +1030,6 @@ static PyObject *mix(PyObject *self, PyObject *args) {
 static PyMethodDef methods[] = {
     {"skin_kernel", skin_kernel_py, METH_VARARGS,
      "skin_kernel([name]): the skinning loop in use ('avx2' or 'baseline'); with a name, use that one."},
-    {"lowest", lowest, METH_VARARGS,
-     "lowest(indptr, indices, data, M): the smallest entry of the CSR product Q @ M (scipy's bits)."},
     {"skin", skin, METH_VARARGS,
      "skin(indptr, indices, data, M, out): the CSR product Q @ M written as out (T, V, 3), "
      "bit for bit scipy's (V, 3T) result."},

@@ -176,9 +176,7 @@ class FixedShapeSkinner:
         M = self._height_matrix(A, shift, np.asarray(axis, dtype=np.float64))
         rows = self._candidate_rows(A, shift, np.asarray(axis, dtype=np.float64), M)
         Q = self.Q if rows is None else self.Q[rows]
-        if self.compiled and Q.indices.dtype == np.int32:
-            return _cast.lowest(Q.indptr, Q.indices, Q.data, M)
-        # scipy's product, `block` poses at a time (a (V, T) float32 array for all of them).
+        # `block` poses at a time: for every vertex, a (V, T) float32 array of all of them.
         return min(float((Q @ M[:, s:s + block]).min()) for s in range(0, M.shape[1], block))
 
     def _joint_reach(self) -> tuple | None:

@@ -166,17 +166,13 @@ def _walk(frames: int):
     return clip.pose[:frames], clip.trans[:frames]
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_lowest_is_the_smallest_height_from_a_few_vertices(compiled, monkeypatch):
+def test_lowest_is_the_smallest_height_from_a_few_vertices(monkeypatch):
     """lowest() against the whole (V, T) heights: the same float32 value, NaN for a NaN pose,
     with far fewer vertices computed; and the per-vertex bound it prunes with is a lower bound
     of every vertex's heights (checked on all of them)."""
     from simulate import skinning
 
     skinner = FixedShapeSkinner(load_body_model("free"), np.linspace(-1.0, 1.0, 10))
-    if compiled and not skinner.compiled:
-        pytest.skip("simulate._cast is not built (pip install -e .)")
-    skinner.compiled = compiled
     pose, trans = _walk(300)
     gen = np.random.default_rng(8)
     pose = pose + gen.normal(0.0, 0.05, pose.shape)
