@@ -97,7 +97,9 @@ def bench_sequence(cfg, repeat: int) -> dict:
     timers = _Timers()
     timers.wrap(Scanner, "scan", "scan (refit + culled cast + noise)")
     timers.wrap(FixedShapeSkinner, "vertices", "skinning")
-    timers.wrap(FixedShapeSkinner, "heights", "grounding")
+    timers.wrap(FixedShapeSkinner, "lowest", "grounding")
+    timers.wrap(FixedShapeSkinner, "transforms", "joint transforms")
+    timers.wrap(FixedShapeSkinner, "rotate", "joint transforms")
     timers.wrap(sequence, "_firing_windows", "firing windows")
     timers.wrap(sequence, "crop_person", "crop")
     frames, points = 0, []

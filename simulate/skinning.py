@@ -37,6 +37,7 @@ _cast = helper("skin")       # None: scipy's product and a copy per frame in the
 # check 5 ms more.
 _HAS_CORRECTIVES: ByIdentity[bool] = ByIdentity(8)      # by posedirs
 _COMPILED_MATCHES: ByIdentity[bool] = ByIdentity(8)     # by weights
+_WEIGHT_PATTERNS: ByIdentity[tuple | None] = ByIdentity(8)     # by weights (_weight_pattern)
 
 
 def blend_with_residual(weights: np.ndarray, points: np.ndarray,
@@ -67,6 +68,21 @@ def blend_with_residual(weights: np.ndarray, points: np.ndarray,
     indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=V))])
     index = np.int32 if len(values) < 2 ** 31 and 4 * J < 2 ** 31 else np.int64
     return scipy.sparse.csr_matrix((values, cols.astype(index), indptr.astype(index)), shape=(V, 4 * J + 1))
+
+
+def _weight_pattern(weights: np.ndarray) -> tuple | None:
+    """The skinning weights as `FixedShapeSkinner.lowest` bounds heights with (a body's, so
+    shared by its subjects): the vertex and weight of each nonzero (vertex, joint) pair, the
+    joints used, each pair's joint among them, the (V, used) weights, one probe vertex per joint
+    (the one it weighs most) and the largest |1 - sum of a vertex's weights|. None where a
+    weight is negative or not finite: the bound assumes weights >= 0."""
+    if np.any(weights < 0) or not np.isfinite(weights).all():
+        return None
+    rows, cols = np.nonzero(weights > 0)      # a few joints per vertex
+    used, slot = np.unique(cols, return_inverse=True)
+    w_used = np.ascontiguousarray(weights[:, used])
+    return (rows, weights[rows, cols], used, slot, w_used, np.unique(np.argmax(w_used, axis=0)),
+            float(np.abs(1.0 - weights.sum(axis=1)).max()))
 
 
 class FixedShapeSkinner:
@@ -115,8 +131,7 @@ class FixedShapeSkinner:
         J = np.ascontiguousarray(J)
         return lbs.skinning_transforms(lbs.chain_transforms(rot, J, self.parents), J)
 
-    @staticmethod
-    def rotate(transforms: np.ndarray, R: np.ndarray | None) -> np.ndarray:
+    def rotate(self, transforms: np.ndarray, R: np.ndarray | None) -> np.ndarray:
         """The skinning transforms (T, J, 3, 4) with the rigid map's rotation R folded in: what
         `heights`, `lowest` and `vertices` start from (`rotated=`), for callers that ground and
         then skin the same poses: a sequence's 500 took 5 ms, as long as grounding them."""
@@ -180,23 +195,22 @@ class FixedShapeSkinner:
         return min(float((Q @ M[:, s:s + block]).min()) for s in range(0, M.shape[1], block))
 
     def _joint_reach(self) -> tuple | None:
-        """What `_candidate_rows` bounds the heights with: per joint a centre (the mean of the
-        vertices it weighs), per vertex the weighted distance sum_j w_vj |x_v - c_j|, one probe
-        vertex per joint (the one it weighs most) and the largest |1 - sum of a vertex's
-        weights|; None where a weight is negative (no bound holds then)."""
+        """What `_candidate_rows` bounds the heights with: the body's `_weight_pattern`, and
+        for this shape per joint a centre (the mean of the vertices it weighs) and per vertex
+        the weighted distance sum_j w_vj |x_v - c_j|; None where a weight is negative."""
         if self._reach is None:
-            w = self.body.data.weights
-            if np.any(w < 0) or not np.isfinite(w).all():
+            pattern = _WEIGHT_PATTERNS.get(self.body.data.weights, _weight_pattern)
+            if pattern is None:
                 self._reach = (None,)
             else:
-                used = np.flatnonzero((w > 0).any(axis=0))
-                centres = np.zeros((w.shape[1], 3))
-                centres[used] = (w[:, used].T @ self._shaped) / w[:, used].sum(axis=0)[:, None]
-                dist = np.linalg.norm(self._shaped[:, None, :] - centres[None, used], axis=2)
-                spread = (w[:, used] * dist).sum(axis=1)
-                probes = np.unique(np.argmax(w[:, used], axis=0))
-                self._reach = (w[:, used], centres[used], used, spread, probes,
-                               float(np.abs(1.0 - w.sum(axis=1)).max()))
+                rows, wv, used, slot, w_used, probes, residual = pattern
+                mass = np.bincount(slot, wv, minlength=len(used))
+                x = self._shaped[rows]
+                centres = np.stack([np.bincount(slot, wv * x[:, c], minlength=len(used)) for c in range(3)],
+                                   axis=1) / mass[:, None]
+                dist = np.sqrt(((x - centres[slot]) ** 2).sum(axis=1))
+                spread = np.bincount(rows, wv * dist, minlength=self.num_vertices)
+                self._reach = (w_used, centres, used, spread, probes, residual)
         return None if self._reach[0] is None else self._reach
 
     def _candidate_rows(self, A: np.ndarray, shift: np.ndarray, axis: np.ndarray, M: np.ndarray) -> np.ndarray | None:
