@@ -313,6 +313,8 @@ class Keyframes:
             top = _compiled.keyframe_steps(self.vertices) if self._compiled else _compiled.max_step2(self.deltas)
         else:
             top = self._steps
+        if len(top) == 1:       # two keyframes, a scanned frame's
+            return math.sqrt(top[0]) / float(self.times[1] - self.times[0]) * ((1.0 + 1e-5) * (1.0 + 1e-4))
         dt = np.diff(self.times).tolist()
         speeds = [math.sqrt(q) / t for q, t in zip(top, dt)]
         # max() would pass over a NaN (a non-finite vertex), which must not read as slow.
@@ -330,10 +332,11 @@ def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.
     """
     # An upper bound on the speed settles the usual case, the whole frame in one bin, as
     # time_bins would (the coarse bound alone, mostly); otherwise time_bins needs the exact speed.
-    span = float(times.max() - times.min()) if len(times) else math.inf
+    t0, t1 = (float(times.min()), float(times.max())) if len(times) else (0.0, math.inf)
+    span = t1 - t0
     if span * max(k.speed_bound() for _, k in movers) <= 2 * tolerance \
             or span * max(k.speed_bound(tight=True) for _, k in movers) <= 2 * tolerance:
-        bins, mids = np.zeros(len(times), np.int64), np.array([0.5 * (float(times.min()) + float(times.max()))])
+        bins, mids = np.zeros(len(times), np.int64), np.array([0.5 * (t0 + t1)])
     else:
         bins, mids = time_bins(times, max(k.max_speed() for _, k in movers), tolerance)
     if len(mids) == 1:      # the usual case: the whole frame cast at one time

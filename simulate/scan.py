@@ -226,7 +226,7 @@ class Scanner:
 
         lo_w, hi_w = body.box()
         # The box is not finite where a vertex is not, so this checks every vertex.
-        if not (np.isfinite(lo_w).all() and np.isfinite(hi_w).all()):
+        if not all(map(math.isfinite, lo_w.tolist() + hi_w.tolist())):
             raise InputError("vertices: contain NaN or inf")
         if cull:
             corners = np.where(_CORNERS, hi_w, lo_w)

@@ -338,7 +338,8 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
                                 extra_vertices=[v[:, 2 * j:2 * j + 2].transpose(1, 0, 2) for v in o_verts] or None)
             on_body = scan.label == 0
             if cfg.label_time == "hit" and on_body.any():
-                offsets[k] = float(scan.time[on_body].mean())
+                hit_times = scan.time[on_body]
+                offsets[k] = float(hit_times.sum()) / len(hit_times)     # np.mean's value, without its overhead
             idx = crop_person(scan.points, scan.label, cfg.crop, expected=pelvis_sensor[k],
                               ground=ground_plane, gen=g_crop)
             crops[k] = {"points": scan.points[idx], "ring": scan.ring[idx], "column": scan.column[idx],
