@@ -208,13 +208,14 @@ class Scanner:
                 return False
         return True
 
-    def scan(self, sensor: Sensor, vertices: np.ndarray, noise: Any = None, seed: int = 0,
+    def scan(self, sensor: Sensor, vertices: np.ndarray, noise: Any = None, seed: int | np.random.Generator = 0,
              times: np.ndarray | None = None, pose: np.ndarray | None = None, *,
              frame_index: int = 0, cull: bool = True, reflectivity: float | np.ndarray | None = None,
              motion_tolerance_m: float = MOTION_TOLERANCE_M,
              extra_vertices: Sequence[np.ndarray] | None = None) -> Scan:
-        """One sweep; `extra_vertices` holds the current (V,3) or (K,V,3) vertices of
-        each deformable extra mesh, in order (K as for the body). `reflectivity` is the
+        """One sweep; the noise draws from `default_rng(seed)` (`seed` may be that generator,
+        simulate.rng.FrameGenerators). `extra_vertices` holds the current (V,3) or (K,V,3)
+        vertices of each deformable extra mesh, in order (K as for the body). `reflectivity` is the
         body's, one value or one per triangle (F,) (clothing; simulate.reflectivity)."""
         keyframes, key_times = _keyframes(vertices, times, self.num_vertices)
         body = Keyframes(keyframes, key_times)

@@ -32,6 +32,7 @@ from common.errors import InputError
 from common import layout
 from simulate.config import SequencePlan, SimulateConfig
 from simulate.frames import sample_clip, transform_smpl
+from simulate.rng import FrameGenerators
 from simulate.scene import Mount, StaticMesh, draw_mount, ground_mesh, load_occluders, place_other, place_subject, to_sensor
 from simulate.segment import crop_person
 from simulate.sensor_mix import SensorDraw, SensorSet
@@ -313,7 +314,8 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     ground_plane = (Rs @ [0.0, 0.0, 1.0], mount.height)   # n·x + d = 0 in the sensor frame
     R, t = placement.clip_to_sensor()
     pelvis_sensor = pelvis @ R.T + t
-    frame_seeds = g_scan.integers(0, 2 ** 63, n)
+    # Each frame's noise from default_rng(its seed), built the fast way (simulate.rng).
+    frame_rng = FrameGenerators(g_scan.integers(0, 2 ** 63, n))
     static_extras = [(m.vertices, m.faces) for m in static]
     faces = ctx.body.faces
     # One scene per sequence, refit per frame: the subject and the other people deform.
@@ -333,7 +335,7 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
         o_verts = [o.vertices(slice(2 * b0, 2 * (b0 + block))) for o in others]
         for j, k in enumerate(seen[b0:b0 + block]):
             scan = scanner.scan(sensor, verts[:, 2 * j:2 * j + 2].transpose(1, 0, 2), noise=noise,
-                                seed=int(frame_seeds[k]), times=windows[k], frame_index=int(k),
+                                seed=frame_rng(k), times=windows[k], frame_index=int(k),
                                 reflectivity=reflectivity,
                                 extra_vertices=[v[:, 2 * j:2 * j + 2].transpose(1, 0, 2) for v in o_verts] or None)
             on_body = scan.label == 0
