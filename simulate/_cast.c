@@ -66,7 +66,7 @@ static int get_buffer(PyObject *obj, Py_buffer *view, const char *what, int writ
 
 /* Buffers of one call, released together. */
 typedef struct {
-    Py_buffer b[10];
+    Py_buffer b[24];
     int held;
 } bufs_t;
 
@@ -85,6 +85,7 @@ static int kind_ok(const Py_buffer *b, char kind) {
     case 'i': return strcmp(f, "i") == 0 && b->itemsize == 4;
     case 'u': return (strcmp(f, "I") == 0 || strcmp(f, "L") == 0) && b->itemsize == 4;
     case '?': return strcmp(f, "?") == 0 && b->itemsize == 1;
+    case 'h': return strcmp(f, "h") == 0 && b->itemsize == 2;
     }
     return 0;
 }
@@ -1027,6 +1028,253 @@ static PyObject *mix(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* returns(dist, power, offset, beam, bias, got, d, p, reported, b) -> m: the rays with a
+   return (finite dist), as simulate.scan.Scanner.scan gathers them before the noise: their
+   indices got, dist d, power p, reported = dist + offset and the beam's bias (bias[beam],
+   the per-laser table; skipped where bias is empty). float64 dist, power, offset and int64
+   beam (n,); outputs of capacity n, the first m written. */
+static PyObject *returns(PyObject *self, PyObject *args) {
+    PyObject *objs[10];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
+                          &objs[6], &objs[7], &objs[8], &objs[9]))
+        return NULL;
+    static const char *const names[10] = {"dist", "power", "offset", "beam", "bias", "got", "d", "p",
+                                          "reported", "b"};
+    bufs_t B;
+    if (get_bufs(&B, objs, "dddqdqdddd", "rrrrrwwwww", 10, names,
+                 "expected float64 dist, power, offset, bias and int64 beam; int64 got and float64 outputs") < 0)
+        return NULL;
+    const Py_buffer *b = B.b;
+    const Py_ssize_t n = b[0].len / 8, nb = b[4].len / 8;
+    const char *bad = NULL;
+    if (b[1].len != n * 8 || b[2].len != n * 8 || b[3].len != n * 8)
+        bad = "expected (n,) dist, power, offset and beam";
+    for (int k = 5; bad == NULL && k < 10; k++)
+        if (b[k].len < n * 8) bad = "outputs need room for n returns";
+    const double *dist = b[0].buf, *power = b[1].buf, *offset = b[2].buf, *bias = b[4].buf;
+    const int64_t *beam = b[3].buf;
+    int64_t *got = b[5].buf;
+    double *d = b[6].buf, *p = b[7].buf, *rep = b[8].buf, *bo = b[9].buf;
+    Py_ssize_t m = 0;
+    for (Py_ssize_t i = 0; bad == NULL && i < n; i++) {
+        if (!isfinite(dist[i])) continue;
+        if (nb > 0 && (beam[i] < 0 || beam[i] >= nb)) { bad = "beam: index out of the bias table"; break; }
+        got[m] = i;
+        d[m] = dist[i];
+        p[m] = power[i];
+        rep[m] = dist[i] + offset[i];
+        if (nb > 0) bo[m] = bias[beam[i]];
+        m++;
+    }
+    release_bufs(&B);
+    if (bad != NULL) {
+        PyErr_SetString(PyExc_ValueError, bad);
+        return NULL;
+    }
+    return PyLong_FromSsize_t(m);
+}
+
+/* The noise model of simulate.noise for one frame's m returns, split around the steps that
+   stay in numpy (np.log, np.interp, np.exp and the generator's draws, whose SIMD versions
+   may round differently from libm): noise_pre, then numpy's log/interp/exp, noise_mid,
+   numpy's exp and draws, noise_post. Each step repeats numpy's float64 operations in order;
+   numpy's maximum, minimum and clip keep NaN, and clip keeps -0.0 (simulate.scan checks
+   all of this against the numpy path once per process before using it). */
+
+static inline double np_max(double x, double c) { return isnan(x) ? x : (x > c ? x : c); }
+static inline double np_min(double x, double c) { return isnan(x) ? x : (x < c ? x : c); }
+static inline double np_clip01(double x) { return isnan(x) ? x : (x < 0.0 ? 0.0 : (x > 1.0 ? 1.0 : x)); }
+
+/* noise_pre(power, dist, snr_scale, gain, neg_attenuation, out): out (4, m) = snr
+   (power * snr_scale: noise.snr), max(snr, 1e-300) (range_sigma's log argument),
+   max(power * gain, 1e-300) (detection_probability's) and -attenuation * dist
+   (intensity's exp argument). */
+static PyObject *noise_pre(PyObject *self, PyObject *args) {
+    PyObject *objs[3];
+    double snr_scale, gain, neg_att;
+    if (!PyArg_ParseTuple(args, "OOdddO", &objs[0], &objs[1], &snr_scale, &gain, &neg_att, &objs[2])) return NULL;
+    static const char *const names[3] = {"power", "dist", "out"};
+    bufs_t B;
+    if (get_bufs(&B, objs, "ddd", "rrw", 3, names, "noise_pre: expected float64 arrays") < 0) return NULL;
+    const Py_ssize_t m = B.b[0].len / 8;
+    if (B.b[1].len != m * 8 || B.b[2].len != 4 * m * 8) {
+        release_bufs(&B);
+        PyErr_SetString(PyExc_ValueError, "noise_pre: expected (m,) power, dist and (4, m) out");
+        return NULL;
+    }
+    const double *p = B.b[0].buf, *d = B.b[1].buf;
+    double *snr = B.b[2].buf, *arg_sig = snr + m, *arg_det = snr + 2 * m, *arg_att = snr + 3 * m;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        snr[i] = p[i] * snr_scale;
+        arg_sig[i] = np_max(snr[i], 1e-300);
+        arg_det[i] = np_max(p[i] * gain, 1e-300);
+        arg_att[i] = neg_att * d[i];
+    }
+    release_bufs(&B);
+    Py_RETURN_NONE;
+}
+
+/* noise_mid(log_snr, interp, log_det, log_snr0, log_sigma0, slope, log_threshold, softness,
+   out): out (2, m) = range_sigma's log sigma (the interpolated table, its first segment's
+   slope below it; skipped where log_snr is empty) and detection_probability's exp argument
+   -min(max((log_det - log_threshold) / softness, -50), 50). */
+static PyObject *noise_mid(PyObject *self, PyObject *args) {
+    PyObject *objs[4];
+    double l0, s0, slope, lthr, soft;
+    if (!PyArg_ParseTuple(args, "OOOdddddO", &objs[0], &objs[1], &objs[2], &l0, &s0, &slope, &lthr, &soft, &objs[3]))
+        return NULL;
+    static const char *const names[4] = {"log_snr", "interp", "log_det", "out"};
+    bufs_t B;
+    if (get_bufs(&B, objs, "dddd", "rrrw", 4, names, "noise_mid: expected float64 arrays") < 0) return NULL;
+    const Py_ssize_t m = B.b[2].len / 8, table = B.b[0].len > 0;
+    if ((table && (B.b[0].len != m * 8 || B.b[1].len != m * 8)) || B.b[3].len != 2 * m * 8) {
+        release_bufs(&B);
+        PyErr_SetString(PyExc_ValueError, "noise_mid: expected (m,) inputs and (2, m) out");
+        return NULL;
+    }
+    const double *x = B.b[0].buf, *y = B.b[1].buf, *ld = B.b[2].buf;
+    double *ls = B.b[3].buf, *zneg = ls + m;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        if (table) ls[i] = x[i] < l0 ? s0 + slope * (x[i] - l0) : y[i];
+        zneg[i] = -np_min(np_max((ld[i] - lthr) / soft, -50.0), 50.0);
+    }
+    release_bufs(&B);
+    Py_RETURN_NONE;
+}
+
+/* noise_post(reported, bias, sigma_exp, flat_sigma, max_sigma, z_range, resolution, power,
+   dist, attenuation, snr, z_snr, z_intensity, keep_scale, det_exp, out): out (3, m) =
+   the reported range (noise.noisy_range: + bias, + z_range * sigma where z_range is given,
+   sigma = min(sigma_exp, max_sigma) or flat_sigma where sigma_exp is empty, then rounded to
+   the resolution where it is > 0), the intensity (noise.intensity, its 1/SNR noise where
+   z_snr is given and the flat noise z_intensity where given, each clipped to [0, 1]) and
+   the detection probability keep_scale / (1 + det_exp). */
+static PyObject *noise_post(PyObject *self, PyObject *args) {
+    PyObject *objs[12];
+    double flat_sigma, max_sigma, res, keep_scale;
+    if (!PyArg_ParseTuple(args, "OOOddOdOOOOOOdOO", &objs[0], &objs[1], &objs[2], &flat_sigma, &max_sigma, &objs[3],
+                          &res, &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &keep_scale, &objs[10],
+                          &objs[11]))
+        return NULL;
+    static const char *const names[12] = {"reported", "bias", "sigma_exp", "z_range", "power", "dist", "attenuation",
+                                           "snr", "z_snr", "z_intensity", "det_exp", "out"};
+    bufs_t B;
+    if (get_bufs(&B, objs, "dddddddddddd", "rrrrrrrrrrrw", 12, names, "noise_post: expected float64 arrays") < 0)
+        return NULL;
+    const Py_buffer *b = B.b;
+    const Py_ssize_t m = b[0].len / 8;
+    const int has_sigma = b[2].len > 0, has_zr = b[3].len > 0, has_snr = b[8].len > 0, has_zi = b[9].len > 0;
+    int ok = b[1].len == m * 8 && b[4].len == m * 8 && b[5].len == m * 8 && b[6].len == m * 8
+             && b[10].len == m * 8 && b[11].len == 3 * m * 8;
+    ok = ok && (!has_sigma || b[2].len == m * 8) && (!has_zr || b[3].len == m * 8)
+         && (!has_snr || (b[7].len == m * 8 && b[8].len == m * 8)) && (!has_zi || b[9].len == m * 8);
+    if (!ok) {
+        release_bufs(&B);
+        PyErr_SetString(PyExc_ValueError, "noise_post: expected (m,) inputs (or empty where absent) and (3, m) out");
+        return NULL;
+    }
+    const double *rep = b[0].buf, *bias = b[1].buf, *se = b[2].buf, *zr = b[3].buf, *p = b[4].buf, *d = b[5].buf;
+    const double *ea = b[6].buf, *snr = b[7].buf, *zs = b[8].buf, *zi = b[9].buf, *ed = b[10].buf;
+    double *out_r = b[11].buf, *out_i = out_r + m, *out_p = out_r + 2 * m;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        double r = rep[i] + bias[i];
+        if (has_zr) r += zr[i] * (has_sigma ? np_min(se[i], max_sigma) : flat_sigma);
+        if (res > 0.0) r = rint(r / res) * res;
+        out_r[i] = r;
+        double v = np_clip01(p[i] * (d[i] * d[i]) * ea[i]);
+        if (has_snr) v = np_clip01(v * (1.0 + zs[i] / snr[i]));
+        if (has_zi) v = np_clip01(v + zi[i]);
+        out_i[i] = v;
+        out_p[i] = keep_scale / (1.0 + ed[i]);
+    }
+    release_bufs(&B);
+    Py_RETURN_NONE;
+}
+
+/* finish(got, reported, intensity, u, p, min_range, max_range, offset, label, tri, edge,
+   origins, dirs, beam, column, time, ring, parts, points, ring_out, column_out, time_out,
+   reported_out, intensity_out, label_out, part_out, edge_out) -> k: the returns kept (u < p,
+   where u and p are given, and min_range <= reported <= max_range), in order, as the Scan
+   fields Scanner.scan makes of them: the lidar-frame point origin + (reported - offset) *
+   dir, the ring (ring[beam], 0 without a table), int32 column, time, reported range,
+   intensity, int32 label, parts[tri] and the edge flag (False without one). Per return
+   (m,): int64 got, float64 reported, intensity, u, p (u and p may be empty); per ray (n,):
+   float64 offset, time, (n, 3) origins, dirs, int64 label, tri, beam, column, bool edge
+   (or empty); tables: int32 ring (or empty), int16 parts. Outputs of capacity m. */
+static PyObject *finish(PyObject *self, PyObject *args) {
+    PyObject *o[27];
+    double min_r, max_r;
+    if (!PyArg_ParseTuple(args, "OOOOOddOOOOOOOOOOOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &min_r, &max_r,
+                          &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16], &o[17],
+                          &o[18], &o[19], &o[20], &o[21], &o[22], &o[23], &o[24], &o[25], &o[26]))
+        return NULL;
+    /* The inputs, then the outputs: two groups of buffers (a bufs_t holds 24). */
+    PyObject *in[16] = {o[0], o[1], o[2], o[3], o[4], o[7], o[8], o[9], o[10], o[11], o[12], o[13], o[14],
+                        o[15], o[16], o[17]};
+    PyObject *out[9] = {o[18], o[19], o[20], o[21], o[22], o[23], o[24], o[25], o[26]};
+    static const char *const in_names[16] = {"got", "reported", "intensity", "u", "p", "offset", "label", "tri",
+                                             "edge", "origins", "dirs", "beam", "column", "time", "ring", "parts"};
+    static const char *const out_names[9] = {"points", "ring_out", "column_out", "time_out", "reported_out",
+                                             "intensity_out", "label_out", "part_out", "edge_out"};
+    bufs_t I, O;
+    if (get_bufs(&I, in, "qddddd" "qq?dd" "qqdih", "rrrrrrrrrrrrrrrr", 16, in_names,
+                 "finish: wrong input dtypes") < 0)
+        return NULL;
+    if (get_bufs(&O, out, "diiddd" "ih?", "wwwwwwwww", 9, out_names, "finish: wrong output dtypes") < 0) {
+        release_bufs(&I);
+        return NULL;
+    }
+    const Py_buffer *b = I.b, *ob = O.b;
+    const Py_ssize_t m = b[0].len / 8, n = b[5].len / 8, nring = b[14].len / 4, nparts = b[15].len / 2;
+    const int has_up = b[3].len > 0, has_edge = b[8].len > 0;
+    const char *bad = NULL;
+    if (b[1].len != m * 8 || b[2].len != m * 8 || (has_up && (b[3].len != m * 8 || b[4].len != m * 8)))
+        bad = "finish: expected (m,) got, reported, intensity (and u, p)";
+    else if (b[6].len != n * 8 || b[7].len != n * 8 || (has_edge && b[8].len != n) || b[9].len != n * 24
+             || b[10].len != n * 24 || b[11].len != n * 8 || b[12].len != n * 8 || b[13].len != n * 8)
+        bad = "finish: expected (n,) offset, label, tri, beam, column, time (and edge) and (n, 3) origins, dirs";
+    else if (ob[0].len < m * 24 || ob[1].len < m * 4 || ob[2].len < m * 4 || ob[3].len < m * 8 || ob[4].len < m * 8
+             || ob[5].len < m * 8 || ob[6].len < m * 4 || ob[7].len < m * 2 || ob[8].len < m)
+        bad = "finish: outputs need room for m returns";
+    const int64_t *got = b[0].buf, *label = b[6].buf, *tri = b[7].buf, *beam = b[11].buf, *column = b[12].buf;
+    const double *rep = b[1].buf, *inten = b[2].buf, *u = b[3].buf, *pd = b[4].buf, *offset = b[5].buf;
+    const double *org = b[9].buf, *dir = b[10].buf, *time = b[13].buf;
+    const char *edge = b[8].buf;
+    const int32_t *ring = b[14].buf;
+    const int16_t *parts = b[15].buf;
+    double *pts = ob[0].buf, *time_o = ob[3].buf, *rep_o = ob[4].buf, *inten_o = ob[5].buf;
+    int32_t *ring_o = ob[1].buf, *col_o = ob[2].buf, *label_o = ob[6].buf;
+    int16_t *part_o = ob[7].buf;
+    char *edge_o = ob[8].buf;
+    Py_ssize_t k = 0;
+    for (Py_ssize_t i = 0; bad == NULL && i < m; i++) {
+        const int keep = (!has_up || u[i] < pd[i]) && rep[i] >= min_r && rep[i] <= max_r;
+        if (!keep) continue;
+        const int64_t r = got[i];
+        if (r < 0 || r >= n) { bad = "finish: got: ray index out of range"; break; }
+        if (tri[r] < 0 || tri[r] >= nparts) { bad = "finish: tri: row out of the parts table"; break; }
+        if (nring > 0 && (beam[r] < 0 || beam[r] >= nring)) { bad = "finish: beam: index out of the ring table"; break; }
+        const double along = rep[i] - offset[r];
+        for (int c = 0; c < 3; c++) pts[3 * k + c] = org[3 * r + c] + along * dir[3 * r + c];
+        ring_o[k] = nring > 0 ? ring[beam[r]] : 0;
+        col_o[k] = (int32_t)column[r];
+        time_o[k] = time[r];
+        rep_o[k] = rep[i];
+        inten_o[k] = inten[i];
+        label_o[k] = (int32_t)label[r];
+        part_o[k] = parts[tri[r]];
+        edge_o[k] = has_edge ? edge[r] : 0;
+        k++;
+    }
+    release_bufs(&O);
+    release_bufs(&I);
+    if (bad != NULL) {
+        PyErr_SetString(PyExc_ValueError, bad);
+        return NULL;
+    }
+    return PyLong_FromSsize_t(k);
+}
+
 static PyMethodDef methods[] = {
     {"skin_kernel", skin_kernel_py, METH_VARARGS,
      "skin_kernel([name]): the skinning loop in use ('avx2' or 'baseline'); with a name, use that one."},
@@ -1061,6 +1309,13 @@ static PyMethodDef methods[] = {
     {"refine", refine, METH_VARARGS,
      "refine(dist, cos, geom, prim, origins, dirs, geoms): float64 hit distances (in place) and "
      "|cos(incidence)| of the hit triangles, as simulate.scan.Scanner._refine for one cast time."},
+    {"noise_pre", noise_pre, METH_VARARGS, "noise_pre(...): the noise model's arguments of log and exp."},
+    {"noise_mid", noise_mid, METH_VARARGS, "noise_mid(...): the noise model between its logs and exps."},
+    {"noise_post", noise_post, METH_VARARGS, "noise_post(...): the noisy range, intensity and detection probability."},
+    {"returns", returns, METH_VARARGS,
+     "returns(dist, power, offset, beam, bias, got, d, p, reported, b): the rays with a return, gathered."},
+    {"finish", finish, METH_VARARGS,
+     "finish(...): the kept returns as Scan fields (simulate.scan.Scanner.scan)."},
     {"mix", mix, METH_VARARGS,
      "mix(dist, power, label, tri, weights, mix_distance, out_d, out_p, out_l, out_t, edge): "
      "each beam's sub-returns merged as simulate.noise.mix_footprint."},

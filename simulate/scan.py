@@ -26,7 +26,7 @@ from simulate.embree import INVALID_ID, Scene
 from simulate.raycast import Keyframes, Rays, cast_rolling, culled_rays, frame_rays
 from simulate.sensors import Sensor
 
-_compiled = helper("perturb", "mix", "refine")
+_compiled = helper("perturb", "mix", "refine", "returns", "finish", "noise_pre", "noise_mid", "noise_post")
 
 # Rolling-shutter bins: no vertex moves more than this between a ray's firing
 # time and the time its bin was cast at (a third of a typical 3 cm range sigma).
@@ -242,37 +242,48 @@ class Scanner:
                                                            reflectivity, motion_tolerance_m)
         # The returns, then (after noise) those reported: indices into `rays`, which are
         # gathered once at the end.
-        got = np.isfinite(dist).nonzero()[0]
-        dist, power, label, offset, tri = dist[got], power[got], label[got], offset[got], tri[got]
-        reported = dist + offset
+        got, dist, power, reported, bias = _returns(dist, power, offset, rays.beam,
+                                                    fp.bias(sensor) if cfg is not None else None)
+        u = p_detect = None
         if cfg is not None:
-            gen = np.random.default_rng(seed)
-            # Fixed draw order (drop, range, intensity) over the returns, so a seed fixes the frame.
-            u = gen.random(len(dist))
-            gain = fp.gain(sensor)
-            snr = nz.snr(cfg, power, gain) if cfg.rated_snr > 0 else None
-            reported = nz.noisy_range(cfg, reported, fp.bias(sensor)[rays.beam[got]], gen,
-                                      sensor.range_resolution_m, nz.range_sigma(cfg, snr, fp.sigma_table))
-            inten = nz.intensity(sensor.intensity, power, dist)
-            if snr is not None:
-                # The intensity is the same signal: its relative noise is 1/SNR.
-                inten = np.clip(inten * (1.0 + gen.standard_normal(len(inten)) / snr), 0.0, 1.0)
-            if cfg.intensity_sigma > 0:
-                inten = np.clip(inten + gen.normal(0.0, cfg.intensity_sigma, len(inten)), 0.0, 1.0)
-            keep = (u < nz.detection_probability(cfg, power, gain))
-            keep &= (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
+            noise_of = _noise_compiled if fp.compiled_noise(sensor) else _noise
+            reported, inten, u, p_detect = noise_of(cfg, fp, sensor, np.random.default_rng(seed), dist, power,
+                                                    reported, bias)
         else:
             inten = nz.intensity(sensor.intensity, power, dist)
-            keep = (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
-        reported, inten, label, offset, tri = reported[keep], inten[keep], label[keep], offset[keep], tri[keep]
+        return self._kept(sensor, consts, rays, got, reported, inten, u, p_detect, offset, label, tri, edge)
+
+    def _kept(self, sensor: Sensor, consts: "_SensorConstants", rays: Rays, got: np.ndarray,
+              reported: np.ndarray, inten: np.ndarray, u: np.ndarray | None, p_detect: np.ndarray | None,
+              offset: np.ndarray, label: np.ndarray, tri: np.ndarray, edge: np.ndarray | None) -> Scan:
+        """The returns reported (drawn below their detection probability, if noise, and inside
+        the range limits) as a Scan; per return: got (their rays), reported, inten, u, p_detect;
+        per ray: offset, label, tri, edge."""
+        if _compiled is not None and _finish_ready(rays, tri, label):
+            n = len(got)
+            pts, rep, inten_o, time = np.empty((n, 3)), np.empty(n), np.empty(n), np.empty(n)
+            ring, col, lab = np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.int32)
+            part, edges = np.empty(n, np.int16), np.empty(n, bool)
+            none = np.zeros(0)
+            k = _compiled.finish(got, reported, inten, none if u is None else u, none if u is None else p_detect,
+                                 sensor.min_range_m, sensor.max_range_m, offset, label, tri,
+                                 np.zeros(0, bool) if edge is None else edge, rays.origins, rays.dirs, rays.beam,
+                                 rays.column, rays.time, _NO_RING if consts.ring is None else consts.ring,
+                                 self._parts, pts, ring, col, time, rep, inten_o, lab, part, edges)
+            return Scan(pts[:k] @ consts.rotation_t + consts.translation, ring[:k], col[:k], time[:k], rep[:k],
+                        inten_o[:k], lab[:k], part[:k], edges[:k])
+        keep = (reported >= sensor.min_range_m) & (reported <= sensor.max_range_m)
+        if u is not None:
+            keep &= u < p_detect
         ray = got[keep]
+        reported, inten = reported[keep], inten[keep]
         edge = edge[ray] if edge is not None else np.zeros(len(ray), bool)
         # The point sits along the beam at the reported range (noise moves it along the beam).
-        p_l = rays.origins[ray] + (reported - offset)[:, None] * rays.dirs[ray]
+        p_l = rays.origins[ray] + (reported - offset[ray])[:, None] * rays.dirs[ray]
         ring = consts.ring[rays.beam[ray]] if consts.ring is not None else np.zeros(len(ray), np.int32)
         return Scan(p_l @ consts.rotation_t + consts.translation, ring, rays.column[ray].astype(np.int32),
-                    rays.time[ray].astype(np.float64, copy=False), reported, inten, label.astype(np.int32),
-                    self._parts[tri], edge)
+                    rays.time[ray].astype(np.float64, copy=False), reported, inten, label[ray].astype(np.int32),
+                    self._parts[tri[ray]], edge)
 
     def _movers(self, extra_vertices: Sequence[np.ndarray] | None,
                 key_times: np.ndarray) -> list[tuple[int, Keyframes]]:
@@ -464,6 +475,108 @@ def _laser_bias(sensor: Sensor, cfg: nz.NoiseConfig) -> np.ndarray:
 _MAX_CACHED = 8
 
 
+_NO_RING = np.zeros(0, np.int32)
+
+
+def _returns(dist: np.ndarray, power: np.ndarray, offset: np.ndarray, beam: np.ndarray,
+             bias: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """The rays with a return (finite dist): their indices, dist, power, dist + offset and
+    the beam's bias (bias[beam]; None without a bias table)."""
+    if _compiled is not None and beam.dtype == np.int64 and all(
+            a.dtype == np.float64 and a.flags.c_contiguous for a in (dist, power, offset)) \
+            and (bias is None or bias.dtype == np.float64):
+        n = len(dist)
+        got, d, p, rep, b = np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        m = _compiled.returns(dist, power, offset, np.ascontiguousarray(beam), np.zeros(0) if bias is None else bias,
+                              got, d, p, rep, b)
+        return got[:m], d[:m], p[:m], rep[:m], None if bias is None else b[:m]
+    got = np.isfinite(dist).nonzero()[0]
+    dist = dist[got]
+    return got, dist, power[got], dist + offset[got], None if bias is None else bias[beam[got]]
+
+
+def _noise(cfg: nz.NoiseConfig, fp: "_Footprint", sensor: Sensor, gen: np.random.Generator, dist: np.ndarray,
+           power: np.ndarray, reported: np.ndarray, bias: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The returns' noisy reported range, intensity, detection draw u and detection
+    probability (a return is reported where u < p), from `gen`."""
+    # Fixed draw order (drop, range, intensity) over the returns, so a seed fixes the frame.
+    u = gen.random(len(dist))
+    gain = fp.gain(sensor)
+    snr = nz.snr(cfg, power, gain) if cfg.rated_snr > 0 else None
+    reported = nz.noisy_range(cfg, reported, bias, gen, sensor.range_resolution_m,
+                              nz.range_sigma(cfg, snr, fp.sigma_table))
+    inten = nz.intensity(sensor.intensity, power, dist)
+    if snr is not None:
+        # The intensity is the same signal: its relative noise is 1/SNR.
+        inten = np.clip(inten * (1.0 + gen.standard_normal(len(inten)) / snr), 0.0, 1.0)
+    if cfg.intensity_sigma > 0:
+        inten = np.clip(inten + gen.normal(0.0, cfg.intensity_sigma, len(inten)), 0.0, 1.0)
+    return reported, inten, u, nz.detection_probability(cfg, power, gain)
+
+
+def _noise_compiled(cfg: nz.NoiseConfig, fp: "_Footprint", sensor: Sensor, gen: np.random.Generator,
+                    dist: np.ndarray, power: np.ndarray, reported: np.ndarray,
+                    bias: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`_noise` with its arithmetic in three compiled calls around numpy's log, interp, exp
+    and draws (the same values, the same draws in the same order): ~40 numpy calls on a
+    frame's ~100 returns took 150-200 us of it."""
+    m = len(dist)
+    none = np.zeros(0)
+    u = gen.random(m)
+    gain = fp.gain(sensor)
+    threshold = cfg.detect_reflectivity / cfg.detect_range_m ** 2
+    with_snr = cfg.rated_snr > 0
+    table = fp.sigma_table if with_snr and cfg.range_sigma_snr else None
+    pre = np.empty((4, m))      # snr, range_sigma's and detection's log arguments, intensity's exp argument
+    _compiled.noise_pre(power, dist, gain * cfg.rated_snr / threshold if with_snr else 0.0, gain,
+                        -sensor.intensity.attenuation_per_m, pre)
+    log_snr = np.log(pre[1]) if table is not None else none
+    interp = np.interp(log_snr, table[0], table[1]) if table is not None else none
+    log_det = np.log(pre[2])
+    attenuation = np.exp(pre[3])
+    mid = np.empty((2, m))      # log sigma, detection's exp argument
+    _compiled.noise_mid(log_snr, interp, log_det, table[0][0] if table is not None else 0.0,
+                        table[1][0] if table is not None else 0.0, table[2] if table is not None else 0.0,
+                        np.log(threshold), cfg.detect_softness, mid)
+    sigma_exp = np.exp(mid[0]) if table is not None else none
+    noisy = (cfg.max_range_sigma_m > 0 and bool((sigma_exp > 0).any())) if table is not None else cfg.range_sigma_m > 0
+    z_range = gen.standard_normal(m) if noisy else none
+    z_snr = gen.standard_normal(m) if with_snr else none
+    z_intensity = gen.normal(0.0, cfg.intensity_sigma, m) if cfg.intensity_sigma > 0 else none
+    out = np.empty((3, m))      # reported, intensity, detection probability
+    resolution = sensor.range_resolution_m if cfg.quantize and sensor.range_resolution_m > 0 else 0.0
+    _compiled.noise_post(reported, bias, sigma_exp, cfg.range_sigma_m, cfg.max_range_sigma_m, z_range, resolution,
+                         power, dist, attenuation, pre[0] if with_snr else none, z_snr, z_intensity,
+                         1.0 - cfg.drop_rate, np.exp(mid[1]), out)
+    return out[0], out[1], u, out[2]
+
+
+def _noise_paths_agree(cfg: nz.NoiseConfig, fp: "_Footprint", sensor: Sensor) -> bool:
+    """Whether `_noise_compiled` gives `_noise`'s bits for this setting and sensor, on returns
+    from 0.3 to 300 m and signals down to none (numpy's SIMD min, max and clip follow the
+    CPU; the compiled twin follows numpy's documented NaN and zero rules)."""
+    gen = np.random.default_rng(0)
+    m = 517
+    dist = np.concatenate([gen.uniform(0.3, 300.0, m - 5), [0.3, 1.0, 12.0, 28.0, 300.0]])
+    power = gen.uniform(0.0, 1.0, m) * np.abs(gen.normal(0.0, 1.0, m)) / dist ** 2
+    power[::37] = 0.0
+    bias_table = fp.bias(sensor)
+    bias = bias_table[gen.integers(0, len(bias_table), m)]
+    reported = dist + gen.uniform(0.0, 0.03, m)
+    with np.errstate(all="ignore"):     # no signal: SNR 0, its 1/SNR noise inf
+        a = _noise(cfg, fp, sensor, np.random.default_rng(1), dist, power, reported, bias)
+    b = _noise_compiled(cfg, fp, sensor, np.random.default_rng(1), dist, power, reported, bias)
+    return all(x.dtype == y.dtype and x.tobytes() == y.tobytes() for x, y in zip(a, b))
+
+
+def _finish_ready(rays: Rays, tri: np.ndarray, label: np.ndarray) -> bool:
+    """Whether the compiled finish takes these arrays (its dtypes, C order)."""
+    return (rays.beam.dtype == rays.column.dtype == tri.dtype == label.dtype == np.int64
+            and rays.time.dtype == rays.origins.dtype == rays.dirs.dtype == np.float64
+            and all(a.flags.c_contiguous for a in (rays.beam, rays.column, rays.time, rays.origins, rays.dirs,
+                                                    tri, label)))
+
+
 class _SensorConstants:
     """Arrays derived from a sensor's fixed fields."""
 
@@ -513,6 +626,7 @@ class _Footprint:
         self.margin = np.sqrt(2.0) * spread
         self._bias: tuple | None = None
         self._gain: tuple | None = None
+        self._compiled_noise: tuple | None = None
 
     def perturb(self, dirs: np.ndarray) -> np.ndarray:
         """`noise.perturb_directions(dirs, offsets)`, in one compiled call where built."""
@@ -532,6 +646,15 @@ class _Footprint:
         if self._bias is None or self._bias[0] is not sensor:
             self._bias = (sensor, _laser_bias(sensor, self.cfg))
         return self._bias[1]
+
+    def compiled_noise(self, sensor: Sensor) -> bool:
+        """Whether the compiled noise model runs for this setting and sensor (it gives the
+        numpy path's bits, checked once per pair)."""
+        if _compiled is None:
+            return False
+        if self._compiled_noise is None or self._compiled_noise[0] is not sensor:
+            self._compiled_noise = (sensor, _noise_paths_agree(self.cfg, self, sensor))
+        return self._compiled_noise[1]
 
 
 _FOOTPRINTS: ByIdentity[_Footprint] = ByIdentity(_MAX_CACHED)

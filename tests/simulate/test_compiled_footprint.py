@@ -74,11 +74,9 @@ def test_mix_matches_numpy(s):
         assert a.dtype == b.dtype and np.array_equal(a, b)
 
 
-@pytest.mark.parametrize("sensor_name, scene", [("ouster-os1-128", "alone"), ("velodyne-hdl-64e", "alone"),
-                                                ("ouster-os1-128", "ground"), ("velodyne-hdl-64e", "others")])
-def test_scan_identical_without_the_helper(sensor_name, scene, monkeypatch):
-    """The body alone, with a static ground, and with a ground and another person (a
-    deformable extra mesh), in float32 keyframes as the dataset skins them."""
+def _scans(sensor_name: str, scene: str, noise) -> list:
+    """Four frames of the body alone, with a static ground, or with a ground and another
+    person (a deformable extra mesh), in float32 keyframes as the dataset skins them."""
     sensor = load_sensor(sensor_name)
     man = Mannequin()
     # Just above the feet: the culled rays see the ground inside the body's box.
@@ -93,23 +91,53 @@ def test_scan_identical_without_the_helper(sensor_name, scene, monkeypatch):
     times = [0.0, sensor.frame_period]
     extras = {"alone": None, "ground": [ground],
               "others": [ground, (np.zeros((2, len(frames[0][0]), 3)), man.faces, 0.3)]}[scene]
+    sc = Scanner(man.faces, len(frames[0][0]), extras)
+    return [sc.scan(sensor, f, noise=noise, seed=k, times=times,
+                    extra_vertices=[other[k]] if scene == "others" else None) for k, f in enumerate(frames)]
 
-    def scans():
-        sc = Scanner(man.faces, len(frames[0][0]), extras)
-        return [sc.scan(sensor, f, noise=True, seed=k, times=times,
-                        extra_vertices=[other[k]] if scene == "others" else None) for k, f in enumerate(frames)]
 
-    compiled = scans()
+def _plain(monkeypatch) -> None:
+    """The numpy paths only, as a build without the compiled helper runs."""
     monkeypatch.setattr(scan_mod, "_compiled", None)
     monkeypatch.setattr(raycast, "_compiled", None)
-    plain = scans()
-    assert sum(len(s) for s in compiled) > 100 and any(s.boundary.any() for s in compiled)
-    assert scene == "alone" or any((s.label == len(extras)).any() for s in compiled)
-    assert any(len(np.unique(s.range)) > 10 for s in compiled)
+
+
+def _assert_same_scans(compiled: list, plain: list) -> None:
     for a, b in zip(compiled, plain):
         for f in ("points", "ring", "column", "time", "range", "intensity", "label", "part", "boundary"):
             x, y = getattr(a, f), getattr(b, f)
             assert x.dtype == y.dtype and np.array_equal(x, y), f
+
+
+@pytest.mark.parametrize("sensor_name, scene", [("ouster-os1-128", "alone"), ("velodyne-hdl-64e", "alone"),
+                                                ("ouster-os1-128", "ground"), ("velodyne-hdl-64e", "others")])
+def test_scan_identical_without_the_helper(sensor_name, scene, monkeypatch):
+    compiled = _scans(sensor_name, scene, True)
+    _plain(monkeypatch)
+    plain = _scans(sensor_name, scene, True)
+    extras = {"alone": 0, "ground": 1, "others": 2}[scene]
+    assert sum(len(s) for s in compiled) > 100 and any(s.boundary.any() for s in compiled)
+    assert scene == "alone" or any((s.label == extras).any() for s in compiled)
+    assert any(len(np.unique(s.range)) > 10 for s in compiled)
+    _assert_same_scans(compiled, plain)
+
+
+@pytest.mark.parametrize("noise", [None, {"intensity_sigma": 0.05, "drop_rate": 0.2}, {"quantize": False},
+                                   {"rated_snr": 0.0, "range_sigma_snr": [], "range_sigma_m": 0.0}, {"max_range_sigma_m": 1e-4},
+                                   {"laser_bias_sigma_m": 0.02, "range_sigma_snr": []}])
+def test_noise_settings_identical_without_the_helper(noise, monkeypatch):
+    """The compiled noise model (simulate.scan._noise_compiled) and the end of a scan against
+    numpy for each branch: no noise, flat intensity noise and drops, no quantisation, no SNR
+    and no range noise, sigma capped, a flat sigma with laser biases."""
+    sensor = load_sensor("ouster-os1-128")
+    if noise is not None:
+        cfg = nz.resolve_noise(sensor, noise)
+        assert scan_mod._noise_paths_agree(cfg, scan_mod._footprint(cfg), sensor)
+    compiled = _scans("ouster-os1-128", "ground", noise)
+    _plain(monkeypatch)
+    plain = _scans("ouster-os1-128", "ground", noise)
+    assert sum(len(s) for s in compiled) > 100
+    _assert_same_scans(compiled, plain)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
