@@ -31,21 +31,32 @@ def sample_clip(pose: np.ndarray, trans: np.ndarray, fps: float,
     so a caller never labels frames with poses the clip does not contain.
     """
     pose = np.asarray(pose, dtype=np.float64)
-    trans = np.asarray(trans, dtype=np.float64)
+    i0, w = _segments(len(pose), fps, times)
+    q = _clip_quaternions(pose)
+    qs = quaternion_slerp(q[i0], q[i0 + 1], np.broadcast_to(w[:, None], (len(w), 24)))
+    return quaternion_to_axis_angle(qs).reshape(len(w), 72), _lerp(trans, i0, w)
+
+
+def sample_trans(trans: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
+    """`sample_clip(pose, trans, fps, times)[1]` without the poses (a fifth of its cost)."""
+    return _lerp(trans, *_segments(len(trans), fps, times))
+
+
+def _segments(T: int, fps: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each time's clip frame i0 and weight w towards frame i0 + 1 (times checked)."""
     times = np.asarray(times, dtype=np.float64)
-    T = len(pose)
     span = (T - 1) / fps
     if T < 2 or times.min() < -1e-9 or times.max() > span + 1e-9:
         raise InputError(f"clip of {T} frames at {fps} fps covers 0..{span:.3f} s; "
                          f"asked for {times.min():.3f}..{times.max():.3f} s")
     x = np.clip(times * fps, 0.0, T - 1)
     i0 = np.minimum(np.floor(x).astype(np.int64), T - 2)
-    w = x - i0
-    q = _clip_quaternions(pose)
-    qs = quaternion_slerp(q[i0], q[i0 + 1], np.broadcast_to(w[:, None], (len(w), 24)))
-    out_pose = quaternion_to_axis_angle(qs).reshape(len(times), 72)
-    out_trans = trans[i0] * (1 - w)[:, None] + trans[i0 + 1] * w[:, None]
-    return out_pose, out_trans
+    return i0, x - i0
+
+
+def _lerp(trans: np.ndarray, i0: np.ndarray, w: np.ndarray) -> np.ndarray:
+    trans = np.asarray(trans, dtype=np.float64)
+    return trans[i0] * (1 - w)[:, None] + trans[i0 + 1] * w[:, None]
 
 
 # The quaternions of recent clips' poses: a sequence samples its clip four times or more

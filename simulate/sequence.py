@@ -31,7 +31,7 @@ import numpy as np
 from common.errors import InputError
 from common import layout
 from simulate.config import SequencePlan, SimulateConfig
-from simulate.frames import sample_clip, transform_smpl
+from simulate.frames import sample_clip, sample_trans, transform_smpl
 from simulate.rng import FrameGenerators
 from simulate.scene import Mount, StaticMesh, draw_mount, ground_mesh, load_occluders, place_other, place_subject, to_sensor
 from simulate.segment import crop_person
@@ -271,10 +271,10 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
                              f"one {period:.3f} s sweep")
         starts = np.arange(n) / fps
         seconds = starts[-1] + period
-        pose_s, trans_s = sample_clip(clip.pose, clip.trans, clip.fps, start + starts)
-        pelvis = trans_s + j0
+        pelvis = sample_trans(clip.trans, clip.fps, start + starts) + j0
+        root = sample_clip(clip.pose, clip.trans, clip.fps, start + starts[:1])[0][0, :3]
         try:
-            placement = place_subject(cfg.scene.placement, pelvis, 0.0, pose_s[0, :3], mount, g_place,
+            placement = place_subject(cfg.scene.placement, pelvis, 0.0, root, mount, g_place,
                                       what=f"sequence {plan.name} ({clip.kind or clip.source})")
             break
         except InputError:
@@ -284,7 +284,7 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
     # reach it (a few ms for a person at 12-28 m), so linear interpolation between them
     # is exact to well under a millimetre even for swinging limbs.
     R0, t0 = placement.clip_to_sensor()
-    ends = sample_clip(clip.pose, clip.trans, clip.fps, start + starts + period)[1] + j0
+    ends = sample_trans(clip.trans, clip.fps, start + starts + period) + j0
     reach = float(np.ptp(ctx.body.rest_vertices(betas)[:, 1]))   # no vertex is farther from the pelvis
     windows = _firing_windows(sensor, pelvis @ R0.T + t0, ends @ R0.T + t0, reach)
     seen = np.flatnonzero(np.isfinite(windows[:, 0]))
@@ -302,9 +302,10 @@ def simulate_sequence(ctx: Context, plan: SequencePlan) -> dict[str, Any]:
         o_clip, o_start = _draw_clip(ctx, g_others, seconds, o_betas)
         if o_clip.duration - o_start < seconds:
             continue   # too short a recording to walk through the whole sequence
-        o_pose, o_trans = sample_clip(o_clip.pose, o_clip.trans, o_clip.fps, o_start + starts)
+        o_trans = sample_trans(o_clip.trans, o_clip.fps, o_start + starts)
+        o_root = sample_clip(o_clip.pose, o_clip.trans, o_clip.fps, o_start + starts[:1])[0][0, :3]
         o_pl = place_other(cfg.scene.others, cfg.scene.placement, placement, subject_xy,
-                           o_trans + ctx.body.rest_joints(o_betas)[0], 0.0, o_pose[0, :3], g_others)
+                           o_trans + ctx.body.rest_joints(o_betas)[0], 0.0, o_root, g_others)
         if o_pl is not None and len(seen):
             others.append(_Posed(ctx, o_subject, o_clip, o_start, o_pl, key_times))
             other_subjects.append(o_subject)

@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from common.errors import InputError
 from motions.body import load_body_model
-from simulate.frames import YUP_TO_ZUP, facing_yaw, sample_clip, transform_smpl
+from simulate.frames import YUP_TO_ZUP, facing_yaw, sample_clip, sample_trans, transform_smpl
 from tests.fixtures.smpl_files import stick_model, write_official_pkl
 
 
@@ -67,6 +67,9 @@ def test_sample_clip_interpolates_rotation_angle_and_translation():
                                atol=1e-6)
     for c in range(3):
         np.testing.assert_allclose(tr[:, c], np.interp(times * fps, np.arange(T), trans[:, c]), atol=1e-12)
+    # The translation alone is the same values, and one time's pose those of a batch.
+    assert sample_trans(trans, fps, times).tobytes() == tr.tobytes()
+    assert sample_clip(pose, trans, fps, times[2:3])[0].tobytes() == p[2:3].tobytes()
     np.testing.assert_allclose(p[0], pose[0], atol=1e-12)
     np.testing.assert_allclose(p[-1], pose[-1], atol=1e-12)
 
@@ -75,6 +78,8 @@ def test_sample_clip_refuses_times_outside_the_clip():
     pose = np.zeros((10, 72))
     with pytest.raises(InputError, match="covers"):
         sample_clip(pose, np.zeros((10, 3)), 10.0, np.array([0.0, 0.95]))
+    with pytest.raises(InputError, match="covers"):
+        sample_trans(np.zeros((10, 3)), 10.0, np.array([-0.1, 0.5]))
 
 
 def test_facing_yaw():
