@@ -1028,6 +1028,43 @@ static PyObject *mix(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* numpy's maximum, minimum (NaN wins) and clip to [0, 1] (NaN and -0.0 kept). */
+static inline double np_max(double x, double c) { return isnan(x) ? x : (x > c ? x : c); }
+static inline double np_min(double x, double c) { return isnan(x) ? x : (x < c ? x : c); }
+static inline double np_clip01(double x) { return isnan(x) ? x : (x < 0.0 ? 0.0 : (x > 1.0 ? 1.0 : x)); }
+
+/* signal(reflectivity, index, cos, dist, out): noise.return_signal of each sub-ray,
+   reflectivity[index] * |cos| / max(dist, 1e-6)^2 (0 where dist is not finite), the
+   reflectivity table indexed as numpy does (a negative index from the end). float64
+   reflectivity, cos, dist, out and int64 index. */
+static PyObject *signal_(PyObject *self, PyObject *args) {
+    PyObject *objs[5];
+    if (!PyArg_ParseTuple(args, "OOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4])) return NULL;
+    static const char *const names[5] = {"reflectivity", "index", "cos", "dist", "out"};
+    bufs_t B;
+    if (get_bufs(&B, objs, "dqddd", "rrrrw", 5, names, "signal: expected float64 arrays and an int64 index") < 0)
+        return NULL;
+    const Py_ssize_t nr = B.b[0].len / 8, n = B.b[1].len / 8;
+    const char *bad = NULL;
+    if (B.b[2].len != n * 8 || B.b[3].len != n * 8 || B.b[4].len != n * 8) bad = "signal: expected (n,) arrays";
+    const double *refl = B.b[0].buf, *cosi = B.b[2].buf, *dist = B.b[3].buf;
+    const int64_t *index = B.b[1].buf;
+    double *out = B.b[4].buf;
+    for (Py_ssize_t i = 0; bad == NULL && i < n; i++) {
+        const int64_t k = index[i] < 0 ? index[i] + nr : index[i];
+        if (k < 0 || k >= nr) { bad = "signal: index out of the reflectivity table"; break; }
+        if (!isfinite(dist[i])) { out[i] = 0.0; continue; }
+        const double m = np_max(dist[i], 1e-6);
+        out[i] = refl[k] * fabs(cosi[i]) / (m * m);
+    }
+    release_bufs(&B);
+    if (bad != NULL) {
+        PyErr_SetString(PyExc_ValueError, bad);
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
 /* returns(dist, power, offset, beam, bias, got, d, p, reported, b) -> m: the rays with a
    return (finite dist), as simulate.scan.Scanner.scan gathers them before the noise: their
    indices got, dist d, power p, reported = dist + offset and the beam's bias (bias[beam],
@@ -1081,9 +1118,6 @@ static PyObject *returns(PyObject *self, PyObject *args) {
    numpy's maximum, minimum and clip keep NaN, and clip keeps -0.0 (simulate.scan checks
    all of this against the numpy path once per process before using it). */
 
-static inline double np_max(double x, double c) { return isnan(x) ? x : (x > c ? x : c); }
-static inline double np_min(double x, double c) { return isnan(x) ? x : (x < c ? x : c); }
-static inline double np_clip01(double x) { return isnan(x) ? x : (x < 0.0 ? 0.0 : (x > 1.0 ? 1.0 : x)); }
 
 /* noise_pre(power, dist, snr_scale, gain, neg_attenuation, out): out (4, m) = snr
    (power * snr_scale: noise.snr), max(snr, 1e-300) (range_sigma's log argument),
@@ -1312,6 +1346,7 @@ static PyMethodDef methods[] = {
     {"noise_pre", noise_pre, METH_VARARGS, "noise_pre(...): the noise model's arguments of log and exp."},
     {"noise_mid", noise_mid, METH_VARARGS, "noise_mid(...): the noise model between its logs and exps."},
     {"noise_post", noise_post, METH_VARARGS, "noise_post(...): the noisy range, intensity and detection probability."},
+    {"signal", signal_, METH_VARARGS, "signal(reflectivity, index, cos, dist, out): noise.return_signal per sub-ray."},
     {"returns", returns, METH_VARARGS,
      "returns(dist, power, offset, beam, bias, got, d, p, reported, b): the rays with a return, gathered."},
     {"finish", finish, METH_VARARGS,

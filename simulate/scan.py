@@ -26,7 +26,8 @@ from simulate.embree import INVALID_ID, Scene
 from simulate.raycast import Keyframes, Rays, cast_rolling, culled_rays, frame_rays
 from simulate.sensors import Sensor
 
-_compiled = helper("perturb", "mix", "refine", "returns", "finish", "noise_pre", "noise_mid", "noise_post")
+_compiled = helper("perturb", "mix", "refine", "signal", "returns", "finish", "noise_pre", "noise_mid",
+                   "noise_post")
 
 # Rolling-shutter bins: no vertex moves more than this between a ray's firing
 # time and the time its bin was cast at (a third of a typical 3 cm range sigma).
@@ -331,7 +332,12 @@ class Scanner:
         # A miss picks the last label's or any triangle's reflectivity: its power is 0
         # whatever the reflectivity.
         per_label, per_tri = self._reflectivities(sensor, reflectivity)
-        power = nz.return_signal(per_label[label] if per_tri is None else per_tri[tri], cos_inc, dist)
+        if _compiled is not None:
+            power = np.empty(len(dist))
+            _compiled.signal(per_label if per_tri is None else per_tri, label if per_tri is None else tri,
+                             cos_inc, dist, power)
+        else:
+            power = nz.return_signal(per_label[label] if per_tri is None else per_tri[tri], cos_inc, dist)
         if s == 1:
             return dist, power, label, offset, tri, None
         n = len(rays)
