@@ -31,6 +31,13 @@
 #include <stdint.h>
 #include <string.h>
 
+/* The skinning loop's body is inlined into both of its builds (baseline and AVX2). */
+#if defined(__GNUC__) || defined(__clang__)
+#define ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE inline
+#endif
+
 #define LANES 16
 /* Rows of RTCRayHit16: org_x org_y org_z tnear dir_x dir_y dir_z time tfar mask id flags,
    Ng_x Ng_y Ng_z u v primID geomID instID[1] (+ instPrimID[1]); 24 leaves room for either. */
@@ -191,7 +198,7 @@ static PyObject *intersect16(PyObject *self, PyObject *args) {
 }
 
 /* One row of the CSR product into acc (width floats), the nonzeros in order. */
-static inline __attribute__((always_inline)) const char *skin_row(
+static ALWAYS_INLINE const char *skin_row(
         const int32_t *indptr, const int32_t *indices, const float *data, const float *M,
         Py_ssize_t K, Py_ssize_t width, Py_ssize_t v, float *restrict acc) {
     for (Py_ssize_t k = 0; k < width; k++) acc[k] = 0.0f;
@@ -207,7 +214,7 @@ static inline __attribute__((always_inline)) const char *skin_row(
 
 /* The same for a width known when compiling: the accumulators stay in registers. */
 #define SKIN_BLOCK 48
-static inline __attribute__((always_inline)) const char *skin_row_block(
+static ALWAYS_INLINE const char *skin_row_block(
         const int32_t *indptr, const int32_t *indices, const float *data,
         const float *M, Py_ssize_t K, Py_ssize_t v, float *restrict out) {
     float acc[SKIN_BLOCK] = {0.0f};
@@ -223,7 +230,7 @@ static inline __attribute__((always_inline)) const char *skin_row_block(
 }
 
 /* Every row of the product, written frame-major. */
-static inline __attribute__((always_inline)) const char *skin_rows(
+static ALWAYS_INLINE const char *skin_rows(
         const int32_t *indptr, const int32_t *indices, const float *data, const float *M,
         Py_ssize_t K, Py_ssize_t width, Py_ssize_t V, float *restrict acc, float *restrict out) {
     const char *bad = NULL;
