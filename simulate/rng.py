@@ -98,11 +98,18 @@ def pcg64_states(seeds: Sequence[int] | np.ndarray) -> list[tuple[int, int]]:
 
 
 def _matches_numpy() -> bool:
+    """Whether a PCG64 given these states draws what `PCG64(seed)` draws (the whole path,
+    the state dict's format included), for seeds of one to four words."""
     seeds = [0, 1, 12345, _MASK32, 1 << 32, (1 << 63) - 1, (1 << 64) - 1, 2**62 + 77, (1 << 96) + 5, (1 << 128) - 1]
-    for seed, (state, inc) in zip(seeds, pcg64_states(seeds)):
-        want = np.random.PCG64(seed).state["state"]
-        if (want["state"], want["inc"]) != (state, inc):
-            return False
+    bits = np.random.PCG64(0)
+    try:
+        for seed, (state, inc) in zip(seeds, pcg64_states(seeds)):
+            bits.state = {"bit_generator": "PCG64", "state": {"state": state, "inc": inc}, "has_uint32": 0,
+                          "uinteger": 0}
+            if not np.array_equal(bits.random_raw(4), np.random.PCG64(seed).random_raw(4)):
+                return False
+    except (KeyError, TypeError, ValueError):     # a numpy whose PCG64 state looks otherwise
+        return False
     return True
 
 
