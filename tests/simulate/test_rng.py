@@ -34,3 +34,9 @@ def test_frame_generators_draw_default_rngs_streams(checked, monkeypatch):
         np.testing.assert_array_equal(got.standard_normal(5), want.standard_normal(5))
         np.testing.assert_array_equal(got.normal(0.0, 0.3, 4), want.normal(0.0, 0.3, 4))
         assert got.integers(0, 2**40) == want.integers(0, 2**40)
+
+
+def test_the_check_catches_a_seeding_that_differs(monkeypatch):
+    assert rng._matches_numpy()
+    monkeypatch.setattr(rng, "pcg64_states", lambda seeds: [(12345, 3)] * len(seeds))
+    assert not rng._matches_numpy()
