@@ -426,12 +426,13 @@ class SplitWriter:
 
 
 def write_split(path: str | Path, frames: Mapping[str, np.ndarray],
-                ragged: Mapping[str, Iterable[np.ndarray]] | None = None,
+                ragged: Mapping[str, Ragged | Iterable[np.ndarray]] | None = None,
                 attrs: Mapping[str, object] | None = None) -> Path:
     """Write one split file atomically, in one block (see SplitWriter).
 
     `frames` must hold every official key with N rows; extras from EXTRA_KEYS are
-    optional. `ragged` maps RAGGED_KEYS names to N per-frame arrays.
+    optional. `ragged` maps RAGGED_KEYS names to N per-frame arrays (a `Ragged` or any
+    iterable).
     """
     with SplitWriter(path, attrs) as writer:
         writer.append(frames, ragged)

@@ -36,7 +36,7 @@ import numpy as np
 from common.atomic import atomic_path, write_text
 from common.config import to_dict
 from common.errors import InputError
-from common.layout import NUM_POINTS, UNKNOWN_PART, fix_points_num, pad_to_windows, write_split
+from common.layout import NUM_POINTS, UNKNOWN_PART, Ragged, fix_points_num, pad_to_windows, write_split
 from realdata import reader_class
 from realdata.records import CropSequence, Summary
 
@@ -132,8 +132,8 @@ def _unit_part(seqs: list[CropSequence], unit: str, seed: int,
         raw.extend(r)
         meta.append({"source_id": seq.source_id, "frames": seq.frame_ids})
     part = {k: np.concatenate(v) for k, v in arrays.items()}
-    part["raw_offsets"] = np.concatenate([[0], np.cumsum([len(r) for r in raw])]).astype(np.int64)
-    part["raw_points"] = np.concatenate(raw) if raw else np.zeros((0, 3))
+    rows = Ragged.from_rows(raw, (3,), np.float64, f"{unit}: raw_points")
+    part["raw_offsets"], part["raw_points"] = rows.offsets, rows.flat
     return part, meta
 
 
@@ -199,12 +199,12 @@ def prepare(dataset: str, root: str | Path, out_dir: str | Path, split: str,
     return PrepareResult(path, index_path, summary, len(frames["pose"]))
 
 
-def _merge(parts: list[tuple[dict, list]], summary: Summary) -> tuple[dict, list, list]:
+def _merge(parts: list[tuple[dict, list]], summary: Summary) -> tuple[dict, Ragged, list]:
     keys = set(_FRAME_KEYS)
     if any("keypoints" in p for p, _ in parts):
         keys |= set(_KEYPOINT_KEYS)
     frames: dict[str, list] = {k: [] for k in keys}
-    ragged: list[np.ndarray] = []
+    ragged: list[Ragged] = []
     index: list[dict] = []
     for part, seqs in parts:
         n = len(part["pose"])
@@ -216,11 +216,10 @@ def _merge(parts: list[tuple[dict, list]], summary: Summary) -> tuple[dict, list
             else:
                 v = np.zeros((n, 24), bool)
             frames[k].append(v + len(index) if k == "seq_id" else v)
-        off = part["raw_offsets"]
-        ragged.extend(part["raw_points"][off[i]:off[i + 1]] for i in range(n))
+        ragged.append(Ragged(part["raw_points"], part["raw_offsets"]))
         index.extend({"seq_id": len(index) + i, **s} for i, s in enumerate(seqs))
     out = {k: np.concatenate(v) for k, v in frames.items()}
     if np.isnan(out["sensor_height"]).any():
         summary.note("sensor height unknown for some sequences; 'sensor_height' not written")
         del out["sensor_height"]
-    return out, ragged, index
+    return out, Ragged.join(ragged), index
