@@ -87,7 +87,6 @@ RAGGED_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
 }
 
 
-
 class Ragged(Sequence):
     """n per-frame arrays held as the split files store them: one flat (M, ...) array and
     n + 1 row offsets from 0 to M. Frame i is `flat[offsets[i]:offsets[i + 1]]` (a view).
@@ -105,10 +104,9 @@ class Ragged(Sequence):
     def from_rows(cls, rows: Iterable[np.ndarray], shape: tuple[int, ...], dtype, what: str) -> "Ragged":
         """Per-frame arrays, each reshaped to rows of `shape` in `dtype`; InputError naming
         `what` for one that does not fit."""
-        arrays = []
+        arrays, size = [], int(np.prod(shape))
         for i, r in enumerate(rows):
             r = np.asarray(r, dtype=dtype)
-            size = int(np.prod(shape))
             if r.size % size:
                 raise InputError(f"{what}: frame {i} has {r.size} values, not rows of shape {shape}")
             arrays.append(r.reshape((-1,) + shape))
@@ -442,7 +440,7 @@ def write_split(path: str | Path, frames: Mapping[str, np.ndarray],
 def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
     """Read and validate datasets of one split (all official keys by default).
 
-    Ragged keys come back as a list of per-frame arrays. Raises InputError for a
+    Ragged keys come back as a `Ragged` of per-frame arrays. Raises InputError for a
     missing, corrupt or short file, a missing key, a wrong shape or NaN/inf.
     """
     path = Path(path)
@@ -469,7 +467,7 @@ def read_split(path: str | Path, keys: Iterable[str] | None = None) -> dict[str,
                             or np.any(np.diff(off) < 0)):
                         raise InputError(f"{path}: dataset '{key}_offsets': expected {n + 1} non-decreasing "
                                          f"integer offsets from 0 to {len(flat)}")
-                    out[key] = [flat[off[i]:off[i + 1]] for i in range(n)]
+                    out[key] = Ragged(flat, off.astype(np.int64, copy=False))
                     continue
                 arr = _dataset(h5, key, path)[()]
             except (OSError, KeyError) as exc:
