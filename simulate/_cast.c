@@ -274,16 +274,19 @@ static const char *skin_rows_avx2(const int32_t *indptr, const int32_t *indices,
    skin_kernel('baseline') asked for the other (the tests of the fallback). */
 static int skin_use_avx2 = -1;
 
-static int skin_avx2(void) {
+/* Whether this CPU runs AVX2 (and the module was built with the AVX2 loop). */
+static int cpu_has_avx2(void) {
 #ifdef HAVE_SKIN_AVX2
-    if (skin_use_avx2 < 0) {
-        __builtin_cpu_init();
-        skin_use_avx2 = __builtin_cpu_supports("avx2") ? 1 : 0;
-    }
-    return skin_use_avx2;
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") ? 1 : 0;
 #else
     return 0;
 #endif
+}
+
+static int skin_avx2(void) {
+    if (skin_use_avx2 < 0) skin_use_avx2 = cpu_has_avx2();
+    return skin_use_avx2;
 }
 
 static skin_rows_fn skin_kernel(void) {
@@ -302,17 +305,12 @@ static PyObject *skin_kernel_py(PyObject *self, PyObject *args) {
         if (strcmp(name, "baseline") == 0) {
             skin_use_avx2 = 0;
         } else if (strcmp(name, "avx2") == 0) {
-#ifdef HAVE_SKIN_AVX2
-            __builtin_cpu_init();
-            if (!__builtin_cpu_supports("avx2")) {
-                PyErr_SetString(PyExc_ValueError, "skin_kernel: this CPU has no AVX2");
+            if (!cpu_has_avx2()) {
+                PyErr_SetString(PyExc_ValueError, "skin_kernel: no AVX2 loop here (not an x86-64 build, or "
+                                                  "a CPU without AVX2)");
                 return NULL;
             }
             skin_use_avx2 = 1;
-#else
-            PyErr_SetString(PyExc_ValueError, "skin_kernel: built without the AVX2 loop");
-            return NULL;
-#endif
         } else {
             PyErr_SetString(PyExc_ValueError, "skin_kernel: expected 'avx2' or 'baseline'");
             return NULL;

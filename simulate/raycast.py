@@ -313,13 +313,14 @@ class Keyframes:
             top = _compiled.keyframe_steps(self.vertices) if self._compiled else _compiled.max_step2(self.deltas)
         else:
             top = self._steps
+        headroom = (1.0 + 1e-5) * (1.0 + 1e-4)
         if len(top) == 1:       # two keyframes, a scanned frame's
-            return math.sqrt(top[0]) / float(self.times[1] - self.times[0]) * ((1.0 + 1e-5) * (1.0 + 1e-4))
+            return math.sqrt(top[0]) / float(self.times[1] - self.times[0]) * headroom
         dt = np.diff(self.times).tolist()
         speeds = [math.sqrt(q) / t for q, t in zip(top, dt)]
         # max() would pass over a NaN (a non-finite vertex), which must not read as slow.
         fastest = math.nan if any(map(math.isnan, speeds)) else max(speeds)
-        return fastest * ((1.0 + 1e-5) * (1.0 + 1e-4))
+        return fastest * headroom
 
 
 def cast_rolling(scene: Scene, movers: list[tuple[int, Keyframes]], origins: np.ndarray, dirs: np.ndarray,
